@@ -4,7 +4,7 @@ VENV ?= .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install demo test lint clean constraints
+.PHONY: install demo test lint clean constraints figures benchmarks
 
 # constraints.txt pins every package, direct and transitive (regenerate: make constraints).
 $(STAMP): setup.cfg pyproject.toml constraints.txt scripts/ensure-system-deps
@@ -30,3 +30,16 @@ clean:
 
 constraints: install
 	$(BIN)/python -m pip freeze --exclude-editable > constraints.txt
+
+# Regenerates every figure and table of the README (docs/figures, docs/results); about an hour on 2 cores.
+figures: install
+	$(BIN)/python examples/mobile_experiment.py
+	$(BIN)/python examples/static_sweep.py
+	$(BIN)/python examples/mrclam_experiment.py
+	$(BIN)/python examples/loss_curve.py --method graph --seeds 0 1 2
+	$(MAKE) benchmarks
+
+benchmarks: install
+	mkdir -p docs/results
+	$(BIN)/python benchmarks/tracker_speed.py | tee docs/results/tracker_speed.md
+	$(BIN)/python benchmarks/smoother_speed.py | tee docs/results/smoother_speed.md

@@ -3,8 +3,8 @@
 Replays the bundled logs with `graph` and reads each aligner's own timers (`GraphAligner.stats`), per ordered
 pair: the periodic update (new state, random-walk factor, pending correspondences, the relocalisation check,
 the iSAM2 update and the marginal covariance), and all the aligner's work per period (that plus turning every
-frame's correspondences and every map share, with its ICP, into factors). The target applies to the latter. Also reports the whole replay's wall
-time against the log's duration (real-time factor; all robots in one process).
+frame's correspondences and every map share, with its ICP, into factors). The target applies to the latter.
+Also reports the whole replay's wall time against the log's duration (real-time factor; all robots in one process).
 
 Target (issue 4): <= 2 ms per pair per period. Prints a markdown table; exits 1 when it is missed.
 Usage: `.venv/bin/python benchmarks/smoother_speed.py [LOG.mcap ...]`.
@@ -58,7 +58,8 @@ def main() -> int:
         m = measure(log)
         failed |= m["max_ms"] > TARGET_MS
         print(
-            f"| {m['log']} | {m['pairs']} | {m['update_ms']:.2f} | {m['mean_ms']:.2f} | {m['max_ms']:.2f} | {m['wall']:.1f} | "
+            f"| {m['log']} | {m['pairs']} | {m['update_ms']:.2f} | {m['mean_ms']:.2f} | {m['max_ms']:.2f} | "
+            f"{m['wall']:.1f} | "
             f"{m['duration']:.0f} | {m['duration'] / m['wall']:.1f}x |",
             flush=True,
         )

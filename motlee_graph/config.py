@@ -196,11 +196,11 @@ class GraphConfig:
     """[deg / sqrt(s)]"""
     random_walk_scale: float = 1.0
     """Multiplies the odometry-derived random-walk covariance."""
-    prior_sigma_translation: float = 1.0
+    prior_sigma_translation: float = 0.3
     """Prior on T_i^j(k0) from initial_alignment [m] (when the scenario gives one). The scenario does not
     say how good its initial alignment is; this must cover its error, or correct correspondences fail the
     consistency check at the start."""
-    prior_sigma_heading_deg: float = 8.0
+    prior_sigma_heading_deg: float = 3.0
     unknown_prior_sigma_translation: float = 10.0
     """Prior [m] when initial_alignment is unknown (the estimate starts at identity)."""
     unknown_prior_sigma_heading_deg: float = 90.0
@@ -249,6 +249,14 @@ class GraphConfig:
     """[m] Share a track with the neighbour only while the alignment's uncertainty projected at the track
     is below this (one standard deviation), and not before the estimate is validated; None: always share.
     Not used by graph-nocov."""
+    register_before_validation: bool = False
+    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
+    validation_min_support: int = 6
+    """The estimate is validated once it explains this many concurrent detection pairs (association-free)."""
+    validation_map_pairs: int = 3
+    """... or once this many landmarks of the two maps are mutual nearest neighbours ..."""
+    validation_map_distance: float = 0.3
+    """... within this distance [m] under the current estimate ..."""
     validation_sigma: float = 0.25
     """[m] Co-visible pairs from the tracker's associations are used once the estimate has been confirmed by
     association-free evidence or its translation uncertainty is below this (see GraphAligner)."""
@@ -286,6 +294,9 @@ class GraphConfig:
         require(self.relocalization_search_periods >= 1, "relocalization_search_periods", "must be >= 1")
         require(self.relocalization_check_periods >= 1, "relocalization_check_periods", "must be >= 1")
         require(self.validation_sigma > 0, "validation_sigma", "must be > 0")
+        require(self.validation_min_support >= 1, "validation_min_support", "must be >= 1")
+        require(self.validation_map_pairs >= 2, "validation_map_pairs", "must be >= 2")
+        require(self.validation_map_distance > 0, "validation_map_distance", "must be > 0")
         require(self.coupling_sigma is None or self.coupling_sigma > 0, "coupling_sigma", "must be > 0 or null")
         require(self.relocalization_min_support >= 3, "relocalization_min_support", "must be >= 3")
         require(self.relocalization_ratio >= 1, "relocalization_ratio", "must be >= 1")

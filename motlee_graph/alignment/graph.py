@@ -333,7 +333,7 @@ class GraphAligner(Aligner):
         coupled): at each stamp, a detection of each robot that is the other's only candidate within the
         chi-square gate under the current estimate. Detections already in a tracker pair are left out, so
         no detection counts twice."""
-        if not frames or not self._is_validated():
+        if not frames or not (self._is_validated() or self.config.register_before_validation):
             return
         taken_own = {(c.stamp, *c.point) for c in associated}
         taken_theirs = {(c.stamp, *c.neighbor_point) for c in associated}
@@ -397,6 +397,10 @@ class GraphAligner(Aligner):
         source = np.array([e.position for e in own])
         target = np.array([e.position for e in theirs])
         self._maps = (source, target)
+        if not self._validated:
+            # association-free evidence from the maps: enough landmarks agree under the current estimate
+            agree = mutual_pairs(source, target, self.transform, cfg.validation_map_distance)
+            self._validated = len(agree) >= cfg.validation_map_pairs
         if not self._own_landmarks or not self._neighbor_landmarks:
             return  # nothing new on one side: no pair to form
         matches = self._map_matches(stamp, own, theirs, source, target)
@@ -478,12 +482,13 @@ class GraphAligner(Aligner):
         self._last_check = k
         frames = [(a, b) for _, a, b, _ in self._concurrent]
         possible = sum(min(len(a), len(b)) for a, b in frames)
-        if possible < cfg.relocalization_min_support:
+        if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
         candidates = candidate_pairs(frames, [block for *_, block in self._concurrent])
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
-        if current_support >= cfg.relocalization_min_support:
+        if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
+        if current_support >= cfg.relocalization_min_support:
             return False
         if current_support * cfg.relocalization_ratio >= possible:
             return False  # nothing could be supported much better
