@@ -74,6 +74,9 @@ class TrackerConfig:
     """[s] The horizon of "recent"."""
     max_position_std: float = 3.0
     """Delete a track whose position standard deviation [m] exceeds this (it is lost)."""
+    report_max_position_std: float | None = 0.3
+    """[m] Report a confirmed track only while its position standard deviation is at most this (a track
+    coasting on a stale velocity is kept for association but not claimed as an object); None: no limit."""
 
     def __post_init__(self):
         require(self.acceleration_noise > 0, "acceleration_noise", "must be > 0")
@@ -85,6 +88,11 @@ class TrackerConfig:
         require(self.confirm_hits >= 1, "confirm_hits", "must be >= 1")
         require(self.coast_frames >= 1, "coast_frames", "must be >= 1")
         require(self.lost_diffusion > 0, "lost_diffusion", "must be > 0")
+        require(
+            self.report_max_position_std is None or self.report_max_position_std > 0,
+            "report_max_position_std",
+            "must be > 0 or null",
+        )
         require(self.kappa >= self.coast_frames, "kappa", "must be >= coast_frames")
         require(self.tentative_kappa >= 1, "tentative_kappa", "must be >= 1")
         require(self.max_position_std > 0, "max_position_std", "must be > 0")
@@ -245,11 +253,11 @@ class GraphConfig:
     relocalization_sigma_translation: float = 0.3
     """Prior [m] on the state the smoother restarts from after a relocalisation."""
     relocalization_sigma_heading_deg: float = 3.0
-    coupling_sigma: float | None = 0.5
+    coupling_sigma: float | None = 1.0
     """[m] Share a track with the neighbour only while the alignment's uncertainty projected at the track
     is below this (one standard deviation), and not before the estimate is validated; None: always share.
     Not used by graph-nocov."""
-    register_before_validation: bool = False
+    register_before_validation: bool = True
     """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
     validation_min_support: int = 6
     """The estimate is validated once it explains this many concurrent detection pairs (association-free)."""

@@ -209,3 +209,53 @@ def test_graph_nocov_reports_but_does_not_feed_the_covariance():
     estimate = aligner.estimate(1.0)
     assert estimate.tracker_covariance is None
     assert estimate.covariance is not None and np.linalg.eigvalsh(estimate.covariance).min() > 0
+
+
+class _FailingOnce:
+    """Wraps a smoother: the first update after ``arm()`` raises like gtsam's IndeterminateLinearSystem."""
+
+    def __init__(self, smoother):
+        self._smoother = smoother
+        self.armed = False
+
+    def update(self, *args):
+        if self.armed:
+            self.armed = False
+            raise RuntimeError("Indeterminate linear system detected while working near variable x7")
+        return self._smoother.update(*args)
+
+    def __getattr__(self, name):
+        return getattr(self._smoother, name)
+
+
+def test_a_failed_smoother_update_restarts_from_the_last_estimate_and_goes_on(caplog):
+    """An ill-conditioned window must not end the replay: the aligner restarts at the new state with the
+    last estimate and its propagated covariance as the prior, says so, and keeps tracking the truth."""
+    run = _Run(3, seconds=30.0)
+    aligner_box = {}
+    original_advance = GraphAligner._advance
+
+    def advance(self, stamp, pose, covariance):
+        if "aligner" not in aligner_box:
+            aligner_box["aligner"] = self
+            self.smoother = _FailingOnce(self.smoother)
+        if self.stats.states == 15:
+            before = (self.transform, self.covariance.copy())
+            self.smoother.armed = True
+            original_advance(self, stamp, pose, covariance)
+            assert self.stats.restarts == 1
+            np.testing.assert_allclose(gtsam.Pose2.Logmap(self.transform), gtsam.Pose2.Logmap(before[0]))
+            assert np.linalg.eigvalsh(self.covariance - before[1]).min() >= -1e-15  # inflated, not shrunk
+            return
+        original_advance(self, stamp, pose, covariance)
+
+    GraphAligner._advance = advance
+    try:
+        with caplog.at_level("WARNING"):
+            errors, _, aligner = run.replay(CONFIG)
+    finally:
+        GraphAligner._advance = original_advance
+    assert aligner.stats.restarts == 1
+    assert "smoother update failed" in caplog.text and "i->j" in caplog.text
+    assert aligner.stats.states >= 29  # it went on after the restart
+    assert np.median(np.linalg.norm(errors[-10:, :2], axis=1)) < 0.05

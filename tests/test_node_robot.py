@@ -23,7 +23,14 @@ LOGGER = "motlee_graph.node.robot"
 
 
 def tracker_config(**overrides) -> TrackerConfig:
-    base = dict(own_pose_uncertainty="none", confirm_hits=2, coast_frames=10, kappa=50, gate_probability=0.999)
+    base = dict(
+        own_pose_uncertainty="none",
+        confirm_hits=2,
+        coast_frames=10,
+        kappa=50,
+        gate_probability=0.999,
+        report_max_position_std=None,
+    )
     base.update(overrides)
     return TrackerConfig(**base)
 

@@ -37,6 +37,7 @@ def config(**overrides) -> TrackerConfig:
         lost_diffusion=1.0,
         max_position_std=3.0,
         consensus=True,
+        report_max_position_std=None,  # these tests read coasting tracks too
     )
     base.update(overrides)
     return TrackerConfig(**base)
@@ -264,6 +265,28 @@ def test_coasting_track_is_reported_until_coast_frames_then_lost_and_reidentifie
     assert reported_ids(tracker) == ["alpha.0"]
     (track,) = tracker.confirmed_tracks()
     np.testing.assert_allclose(track.position, back, atol=0.05)
+
+
+def test_coasting_track_too_uncertain_to_report_is_kept_and_reported_again_when_measured():
+    """report_max_position_std: a coasting track whose position sigma passes the limit is withheld (not
+    claimed as an object), but it keeps its id and is reported again as soon as it is measured."""
+    cfg = config(confirm_hits=2, coast_frames=30, kappa=100, acceleration_noise=1.0, report_max_position_std=0.3)
+    tracker = KCFTracker("alpha", cfg)
+    for k in range(20):
+        solo_frame(tracker, k, [[0.05 * k, 0.0]])
+    assert reported_ids(tracker) == ["alpha.0"]
+    sigmas, reported = [], []
+    for m in range(1, 25):
+        solo_frame(tracker, 19 + m, [])
+        cov = tracker.bank.covariances[0]
+        sigmas.append(np.sqrt(max(cov[0, 0], cov[1, 1])))
+        reported.append(reported_ids(tracker) == ["alpha.0"])
+    sigmas, reported = np.array(sigmas), np.array(reported)
+    assert reported[0] and not reported[-1]  # the limit was crossed while coasting (before coast_frames)
+    np.testing.assert_array_equal(reported, sigmas <= 0.3)
+    assert tracker.bank.ids == ["alpha.0"] and not tracker.lost().any()
+    solo_frame(tracker, 44, [tracker.bank.states[0, :2]])
+    assert reported_ids(tracker) == ["alpha.0"]
 
 
 def test_object_reappearing_far_from_a_lost_track_is_a_new_track():

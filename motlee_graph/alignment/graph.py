@@ -73,6 +73,8 @@ class GraphStatistics:
 
     states: int = 0
     relocalizations: int = 0
+    restarts: int = 0
+    """Smoother restarts from the last estimate after an update failed (ill-conditioned window)."""
     dynamic_factors: int = 0
     static_factors: int = 0
     sighting_factors: int = 0
@@ -521,27 +523,32 @@ class GraphAligner(Aligner):
             best.simultaneous,
             current_support,
         )
-        params = gtsam.ISAM2Params()
-        params.findUnusedFactorSlots = True
-        self.smoother = gtsam.IncrementalFixedLagSmoother(cfg.lag, params)
-        self._pending.clear()
-        self._icp_cache = None
-        self.transform = best.transform
         sigmas = np.array(
             [cfg.relocalization_sigma_translation] * 2 + [math.radians(cfg.relocalization_sigma_heading_deg)]
         )
-        graph = gtsam.NonlinearFactorGraph()
-        graph.add(gtsam.PriorFactorPose2(_key(k), self.transform, gtsam.noiseModel.Diagonal.Sigmas(sigmas)))
-        values = gtsam.Values()
-        values.insert(_key(k), self.transform)
-        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
-        stamps.insert((_key(k), t_k))
-        self.smoother.update(graph, values, stamps)
-        self.covariance = np.diag(sigmas**2)
-        self._relocalized_at = k
+        self._restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = True
         self.stats.relocalizations += 1
         return True
+
+    def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
+        """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of
+        earlier states are dropped (they were formed against the old estimate)."""
+        params = gtsam.ISAM2Params()
+        params.findUnusedFactorSlots = True
+        self.smoother = gtsam.IncrementalFixedLagSmoother(self.config.lag, params)
+        self._pending.clear()
+        self._icp_cache = None
+        self.transform = transform
+        self.covariance = nearest_spd(covariance, 1e-12)
+        graph = gtsam.NonlinearFactorGraph()
+        graph.add(gtsam.PriorFactorPose2(_key(k), transform, gtsam.noiseModel.Gaussian.Covariance(self.covariance)))
+        values = gtsam.Values()
+        values.insert(_key(k), transform)
+        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
+        stamps.insert((_key(k), t_k))
+        self.smoother.update(graph, values, stamps)
+        self._relocalized_at = k
 
     def _advance(self, stamp: float, pose: gtsam.Pose2, covariance: np.ndarray) -> None:
         """Add the next state with its random-walk factor and every pending correspondence, then update."""
@@ -581,11 +588,22 @@ class GraphAligner(Aligner):
                 for factor in self._pending.pop(index):
                     if index >= self._relocalized_at:
                         graph.add(factor)
-        self.smoother.update(graph, values, stamps)
+        try:
+            self.smoother.update(graph, values, stamps)
+            self.transform = self.smoother.calculateEstimatePose2(_key(k))
+            self.covariance = nearest_spd(self.smoother.marginalCovariance(_key(k)), 1e-12)
+        except RuntimeError as error:  # gtsam's IndeterminateLinearSystemException: ill-conditioned window
+            logger.warning(
+                "%s->%s: smoother update failed at %.1f s (%s); restarting from the last estimate",
+                self.robot,
+                self.neighbor,
+                t_k - self._t0,
+                str(error).strip().splitlines()[0],
+            )
+            self._restart(k, t_k, self.transform, self.covariance + self.drift_rate() * dt)
+            self.stats.restarts += 1
         self._k = k
         self._state_stamp = t_k
-        self.transform = self.smoother.calculateEstimatePose2(_key(k))
-        self.covariance = nearest_spd(self.smoother.marginalCovariance(_key(k)), 1e-12)
         self.stats.states += 1
         self.stats.updates += 1
         self.stats.update_seconds += time.perf_counter() - tic

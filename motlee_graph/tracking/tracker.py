@@ -714,8 +714,12 @@ class KCFTracker:
     # ------------------------------------------------------------------------------------------ output
 
     def reported(self) -> np.ndarray:
-        """Rows this robot reports: confirmed and not lost."""
-        return self.bank.confirmed & (self.bank.staleness < self.config.coast_frames)
+        """Rows this robot reports: confirmed, not lost, and (with ``report_max_position_std``) certain enough."""
+        bank, limit = self.bank, self.config.report_max_position_std
+        rows = bank.confirmed & (bank.staleness < self.config.coast_frames)
+        if limit is not None:
+            rows &= np.maximum(bank.covariances[:, 0, 0], bank.covariances[:, 1, 1]) <= limit**2
+        return rows
 
     def confirmed_tracks(self) -> tuple[Track, ...]:
         """This robot's reported tracks (local frame), as the spec's Track entries."""
