@@ -36,6 +36,7 @@ figures: install
 	$(BIN)/python examples/mobile_experiment.py
 	$(BIN)/python examples/static_sweep.py
 	$(BIN)/python examples/mrclam_experiment.py
+	$(BIN)/python examples/ablations.py
 	$(BIN)/python examples/loss_curve.py --method graph --seeds 0 1 2
 	$(MAKE) benchmarks
 

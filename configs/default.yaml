@@ -1,0 +1,89 @@
+# Every setting with its default value (`motlee-graph replay --config FILE` takes any subset of it).
+# Each key is documented where it is defined, in motlee_graph/config.py; tests/test_config_files.py checks
+# that this file equals the defaults.
+tracker:
+  acceleration_noise: 1.0
+  initial_speed_sigma: 1.0
+  gate_probability: 0.999
+  track_gate_probability: 0.999
+  merge_distance: 0.3
+  merge_gate_probability: 0.9
+  merge_frames: 10
+  confirm_hits: 3
+  coast_frames: 10
+  lost_diffusion: 1.0
+  kappa: 300
+  tentative_kappa: 3
+  consensus: true
+  own_pose_uncertainty: recent
+  pose_uncertainty_horizon: 2.0
+  max_position_std: 3.0
+  report_max_position_std: 0.3
+mapping:
+  gate_probability: 0.99
+  max_association_distance: 1.0
+  confirm_hits: 3
+  drift_rate: 0.0
+  forget_after: 60.0
+  share_period: 1.0
+alignment:
+  arun:
+    source: auto
+    tau_eta: 100
+    dynamic_window: 100
+    dynamic_max_age: 10.0
+    min_landmark_pairs: 3
+    icp_max_distance: 1.0
+    reactive_gate: true
+    gate_growth_rate: 2.5
+    gate_unity_tolerance: 1.0
+    degrees_per_metre: 8.1712
+    covariance_scale_translation: 1.0
+    covariance_scale_heading: 1.0
+    covariance_floor_translation: 0.05
+    covariance_floor_heading_deg: 0.5
+    period: 1.0
+  graph:
+    period: 1.0
+    lag: 30.0
+    use_static: true
+    use_dynamic: true
+    use_sightings: auto
+    robust_loss: huber
+    robust_threshold: 2.0
+    consistency_probability: 0.999
+    random_walk_floor_translation: 0.002
+    random_walk_floor_heading_deg: 0.02
+    random_walk_scale: 1.0
+    prior_sigma_translation: 0.3
+    prior_sigma_heading_deg: 3.0
+    unknown_prior_sigma_translation: 10.0
+    unknown_prior_sigma_heading_deg: 90.0
+    attach: observed
+    max_landmark_gap: 5.0
+    icp_max_distance: 1.0
+    icp_max_distance_limit: 1.0
+    dynamic_min_pairs: 1
+    dynamic_decimation: 1
+    landmark_covariance_floor: 0.0
+    relocalization: true
+    relocalization_window: 8.0
+    relocalization_threshold: 0.4
+    relocalization_iterations: 200
+    relocalization_check_periods: 1
+    relocalization_search_periods: 1
+    relocalization_min_support: 15
+    relocalization_ratio: 2.0
+    relocalization_min_simultaneous: 5
+    relocalization_sigma_translation: 0.3
+    relocalization_sigma_heading_deg: 3.0
+    coupling_sigma: 1.0
+    register_before_validation: true
+    validation_min_support: 6
+    validation_map_pairs: 3
+    validation_map_distance: 0.3
+    validation_sigma: 0.25
+    feed_covariance: true
+  output_period: 1.0
+node:
+  frame_deadline: 0.5
