@@ -50,9 +50,10 @@ def measure(log: Path) -> dict:
 def main() -> int:
     logs = [Path(a) for a in sys.argv[1:]] or [ROOT / "data" / "mobile.mcap", ROOT / "data" / "static.mcap"]
     print(
-        "| log | pairs | update per pair per period [ms] | slowest pair [ms] | replay wall [s] | log [s] | real time |"
+        "| log | pairs | smoother update per pair per period [ms] | all aligner work per pair per period [ms] "
+        "| ... slowest pair [ms] | replay wall [s] | log [s] | real time |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
     failed = False
     for log in logs:
         m = measure(log)

@@ -8,7 +8,8 @@ M people walking with constant velocity and bouncing off the walls, detections w
 the alignments are exact identities: the work measured is the tracker's alone.
 
 Targets (issue 3): <= 0.5 ms at 3 robots / 4 people, <= 5 ms at 6 / 32. Prints a markdown table; exits 1
-when a target is missed. Usage: `.venv/bin/python benchmarks/tracker_speed.py [--frames N]`.
+when a target is missed; each figure is the median of `--repeats` runs of the same workload.
+Usage: `.venv/bin/python benchmarks/tracker_speed.py [--frames N] [--repeats R]`.
 """
 
 from __future__ import annotations
@@ -68,13 +69,14 @@ def run(robots: int, people: int, frames: int, seed: int = 0) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=200)
+    parser.add_argument("--repeats", type=int, default=5, help="report the median over this many runs")
     args = parser.parse_args()
     print("| robots | people | ms per robot per frame | target | |")
     print("|---:|---:|---:|---:|---|")
     failed = False
     for robots, people in SIZES:
         frames = args.frames if robots * people < 500 else max(60, args.frames // 4)
-        ms = run(robots, people, frames)
+        ms = float(np.median([run(robots, people, frames) for _ in range(args.repeats)]))
         target = TARGETS_MS.get((robots, people))
         verdict = "" if target is None else ("met" if ms <= target else "MISSED")
         failed |= verdict == "MISSED"
