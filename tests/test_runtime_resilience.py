@@ -229,10 +229,12 @@ def test_failing_node_is_reported_and_the_others_are_stopped(log6, workspace):
     assert all(p not in processes_mentioning(str(out.parent)) for p in caught.value.pids)
 
 
-def test_ctrl_c_on_the_launcher_leaves_no_process_behind(log6, workspace):
+def test_ctrl_c_on_the_launcher_leaves_no_process_behind(workspace):
+    # a log that runs (at --pace 1) far longer than the test waits, so the interrupt always lands mid-run
+    log30 = write_excerpt(MOBILE, workspace / "log30.mcap", 30.0)
     out = workspace / "interrupted.mcap"
     workdir = workspace / "interrupted_nodes"
-    command = [sys.executable, "-m", "motlee_graph", "launch", str(log6), "--output", str(out), "--method", "none"]
+    command = [sys.executable, "-m", "motlee_graph", "launch", str(log30), "--output", str(out), "--method", "none"]
     launcher = subprocess.Popen(
         [*command, "--pace", "1", "--workdir", str(workdir), "--timeout", str(TIMEOUT)],
         stdout=subprocess.PIPE,
