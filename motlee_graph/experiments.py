@@ -28,6 +28,7 @@ import re
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -335,7 +336,13 @@ def _context():
 
 
 def _failure(index: int, spec: RunSpec, error: BaseException) -> RunFailed:
-    return RunFailed(f"run {index} (label {spec.label!r}, {spec.log} with {spec.method}) failed: {error}")
+    message = f"run {index} (label {spec.label!r}, {spec.log} with {spec.method}) failed: {error}"
+    if isinstance(error, BrokenProcessPool):
+        message += (
+            " (a worker process died, e.g. killed or out of memory; jobs=1 runs in this process and shows"
+            " the run's own error)"
+        )
+    return RunFailed(message)
 
 
 def run_jobs(

@@ -241,6 +241,17 @@ def test_failures_name_the_run(raw_log, logs):
         run_jobs([RunSpec("ok", logs[0], "none")], jobs=0)
 
 
+def test_a_dead_worker_is_reported_with_what_to_do(logs):
+    from concurrent.futures.process import BrokenProcessPool
+
+    from motlee_graph.experiments import _failure
+
+    error = _failure(3, RunSpec("x", logs[0], "none"), BrokenProcessPool("terminated abruptly"))
+    assert "run 3 (label 'x'" in str(error) and "terminated abruptly" in str(error)
+    assert "jobs=1" in str(error)
+    assert "jobs=1" not in str(_failure(3, RunSpec("x", logs[0], "none"), ValueError("bad")))
+
+
 def test_run_spec_params_are_sorted_pairs(logs):
     spec = RunSpec("a", logs[0], "none", params={"b": 2, "a": 1})
     assert spec.params == (("a", 1.0), ("b", 2.0))
