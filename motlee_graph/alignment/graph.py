@@ -44,10 +44,18 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..config import GraphConfig
-from ..geometry import adjoint, local_frame_drift, nearest_spd, pose_jacobians, rotation, symmetrize
+from ..geometry import (
+    adjoint,
+    local_frame_drift,
+    nearest_spd,
+    pose_jacobians,
+    rotation,
+    symmetrize,
+    transform_points,
+)
 from ..io.messages import Odometry, Pose
 from ..messages import LandmarkEntry, MapShare
-from ..tracking.association import solve_2x2_inverse
+from ..tracking.association import mahalanobis_squared, solve_2x2_inverse
 from ..tracking.tracker import DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
 from .registration import icp_mutual_correspondences, mutual_pairs
@@ -289,7 +297,7 @@ class GraphAligner(Aligner):
             # the drift between each observation and its state's stamp
             gaps = np.abs(self._t0 + ks * cfg.period - stamps)
             point_cov = point_cov + (jac @ self.drift_rate() @ jac_t) * gaps[:, None, None]
-        residual = p_i @ rot.T + np.array([self.transform.x(), self.transform.y()]) - p_j
+        residual = transform_points(self.transform, p_i) - p_j
         test_cov = point_cov + jac @ self._covariance_at(float(stamps.max())) @ jac_t
         d2 = np.einsum("ni,nij,nj->n", residual, solve_2x2_inverse(test_cov), residual)
         accepted = fresh & (d2 <= self._gate)
@@ -315,17 +323,15 @@ class GraphAligner(Aligner):
         them = np.array([neighbor_pose.x, neighbor_pose.y])
         if len(own) and own_noise is not None:
             jac = pose_jacobians(rot, own)
-            residual = own @ rot.T + np.array([self.transform.x(), self.transform.y()]) - them
-            s_inv = solve_2x2_inverse(rot @ own_noise @ rot.T + jac @ covariance @ np.swapaxes(jac, 1, 2))
-            d2 = np.einsum("ni,nij,nj->n", residual, s_inv, residual)
+            s_own = rot @ own_noise @ rot.T + jac @ covariance @ np.swapaxes(jac, 1, 2)
+            d2 = mahalanobis_squared(transform_points(self.transform, own), s_own, them[None], zero[None])[:, 0]
             if _unambiguous(d2, gate):
                 best = int(np.argmin(d2))
                 self._sighting_buffer.append((stamp, own[best], own_noise[best], them, zero))
         if len(neighbor) and neighbor_noise is not None:
             jac = pose_jacobians(rot, me[None])[0]
-            residual = self.transform.transformFrom(me) - neighbor
-            s_inv = solve_2x2_inverse(neighbor_noise + (jac @ covariance @ jac.T)[None])
-            d2 = np.einsum("ni,nij,nj->n", residual, s_inv, residual)
+            me_in_j = self.transform.transformFrom(me)[None]
+            d2 = mahalanobis_squared(neighbor, neighbor_noise, me_in_j, (jac @ covariance @ jac.T)[None])[:, 0]
             if _unambiguous(d2, gate):
                 best = int(np.argmin(d2))
                 self._sighting_buffer.append((stamp, me, zero, neighbor[best], neighbor_noise[best]))
@@ -340,7 +346,6 @@ class GraphAligner(Aligner):
         taken_own = {(c.stamp, *c.point) for c in associated}
         taken_theirs = {(c.stamp, *c.neighbor_point) for c in associated}
         rot = rotation(self.transform.theta())
-        t = np.array([self.transform.x(), self.transform.y()])
         rows = []
         for stamp, own, own_noise, theirs, their_noise in frames:
             keep_a = np.array([(stamp, *p) not in taken_own for p in own])
@@ -350,9 +355,7 @@ class GraphAligner(Aligner):
                 continue
             jac = pose_jacobians(rot, a)
             s_a = rot @ ca @ rot.T + jac @ self._covariance_at(stamp) @ np.swapaxes(jac, 1, 2)
-            delta = (a @ rot.T + t)[:, None, :] - b[None, :, :]
-            d2 = np.einsum("abi,abij,abj->ab", delta, solve_2x2_inverse(s_a[:, None] + cb[None]), delta)
-            inside = d2 <= self._gate
+            inside = mahalanobis_squared(transform_points(self.transform, a), s_a, b, cb) <= self._gate
             for i, j in zip(*np.nonzero(inside), strict=True):
                 if inside[i].sum() == 1 and inside[:, j].sum() == 1:
                     rows.append((stamp, a[i], ca[i], b[j], cb[j]))
