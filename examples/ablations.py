@@ -22,7 +22,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from frontends.simulator import simulate
+from frontends.simulator import simulate_seeds
 from motlee_graph.experiments import RunSpec, sweep
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -45,11 +45,7 @@ def main() -> int:
     results = ROOT / "docs" / "results"
     results.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
-        logs = []
-        for seed in range(args.seeds):
-            log = Path(tmp) / f"mobile_{seed}.mcap"
-            simulate("mobile", seed, log, validate=False)
-            logs.append(log)
+        logs = simulate_seeds("mobile", args.seeds, tmp)
         specs = [RunSpec(label, log, method, config) for label, (method, config) in VARIANTS.items() for log in logs]
         print(f"{len(specs)} replays ...", flush=True)
         result = sweep(specs, jobs=args.jobs, progress=True)

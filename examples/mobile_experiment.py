@@ -23,7 +23,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from frontends.simulator import simulate
+from frontends.simulator import simulate_seeds
 from motlee_graph.experiments import compare
 from motlee_graph.visualization.plots import (
     plot_alignment_errors,
@@ -58,11 +58,7 @@ def main() -> int:
 
     print(f"Seeds 0-{args.seeds - 1}, arun / graph / groundtruth ...", flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        logs = []
-        for seed in range(args.seeds):
-            log = Path(tmp) / f"mobile_{seed}.mcap"
-            simulate("mobile", seed, log, validate=False)
-            logs.append(log)
+        logs = simulate_seeds("mobile", args.seeds, tmp)
         seeds = compare(logs, ("arun", "graph", "groundtruth"), jobs=args.jobs, progress=True)
     text = (
         "## The bundled log (`data/mobile.mcap`, seed 0)\n\n"

@@ -234,3 +234,16 @@ def test_mapping_scenario_with_waypoints_and_links(tmp_path):
     cones = [o for o in log.frames[0].groundtruth_objects.objects if o.class_name == "cone"]
     assert cones[0].position.tolist() == [0.0, 0.0] and cones[1].position.tolist() == [1.0, 1.0]
     assert dataclasses.asdict(result.drift[0])["robot"] == "a"
+
+
+def test_simulate_seeds_writes_one_log_per_seed_identical_to_simulate(tmp_path):
+    from frontends.simulator import simulate_seeds
+
+    paths = simulate_seeds("mobile", 2, tmp_path / "many", duration=3.0)
+    assert [p.name for p in paths] == ["mobile_0.mcap", "mobile_1.mcap"]
+    single = tmp_path / "one.mcap"
+    simulate("mobile", 1, single, duration=3.0, validate=False)
+    assert paths[1].read_bytes() == single.read_bytes()
+    assert paths[0].read_bytes() != paths[1].read_bytes()
+    with pytest.raises(ValueError, match="seeds must be >= 1"):
+        simulate_seeds("mobile", 0, tmp_path)

@@ -20,7 +20,7 @@ or ``motlee-graph simulate --scenario mobile --seed 0 --out mobile.mcap``.
 """
 
 from .config import ScenarioConfig, load_scenario, preset_names, preset_path, scenario_from_mapping
-from .simulate import Motion, PairDrift, SimulationResult, simulate, simulate_motion
+from .simulate import Motion, PairDrift, SimulationResult, simulate, simulate_motion, simulate_seeds
 
 __all__ = [
     "Motion",
@@ -33,4 +33,5 @@ __all__ = [
     "scenario_from_mapping",
     "simulate",
     "simulate_motion",
+    "simulate_seeds",
 ]

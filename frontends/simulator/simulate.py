@@ -47,7 +47,16 @@ from .world import (
     stream,
 )
 
-__all__ = ["Motion", "PairDrift", "SimulationResult", "pair_drift", "simulate", "simulate_motion", "stamp_of"]
+__all__ = [
+    "Motion",
+    "PairDrift",
+    "SimulationResult",
+    "pair_drift",
+    "simulate",
+    "simulate_motion",
+    "simulate_seeds",
+    "stamp_of",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -356,3 +365,16 @@ def simulate(
     )
     logger.info("%s", result.summary())
     return result
+
+
+def simulate_seeds(preset: str, seeds: int, directory: str | Path, *, duration: float | None = None) -> list[Path]:
+    """Logs of ``preset`` for seeds 0 .. seeds-1, written to ``directory/<preset>_<seed>.mcap`` (unvalidated:
+    the simulator's own output), e.g. for experiments over several recordings."""
+    if seeds < 1:
+        raise ValueError(f"seeds must be >= 1, got {seeds}")
+    paths = []
+    for seed in range(seeds):
+        path = Path(directory) / f"{preset}_{seed}.mcap"
+        simulate(preset, seed, path, duration=duration, validate=False)
+        paths.append(path)
+    return paths
