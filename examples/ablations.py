@@ -42,6 +42,8 @@ def main() -> int:
     parser.add_argument("--seeds", type=int, default=5, help="simulated recordings (default 5)")
     parser.add_argument("--jobs", type=int, default=None, help="parallel replays (default: all cores)")
     args = parser.parse_args()
+    if args.seeds < 1:
+        parser.error(f"--seeds must be >= 1, got {args.seeds}")
     results = ROOT / "docs" / "results"
     results.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
