@@ -75,10 +75,12 @@ alignment:
     relocalization_min_support: 15
     relocalization_ratio: 2.0
     relocalization_min_simultaneous: 5
+    relocalization_confirm_support: 5
     relocalization_sigma_translation: 0.3
     relocalization_sigma_heading_deg: 3.0
     coupling_sigma: 1.0
     register_before_validation: true
+    couple_before_validation: true
     validation_min_support: 6
     validation_map_pairs: 3
     validation_map_distance: 0.3

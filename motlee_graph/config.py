@@ -250,14 +250,23 @@ class GraphConfig:
     relocalization_min_simultaneous: int = 5
     """...and at least this many stamps at which two or more pairs agree at once (two objects fix the
     transform; one object's straight walk can be laid onto another's by many transforms)."""
+    relocalization_confirm_support: int = 5
+    """...and a candidate found that way is adopted only at the next check, if the concurrent detections that
+    arrived in between support it with at least this many pairs (and ``relocalization_ratio`` times the
+    current estimate's support on them)."""
     relocalization_sigma_translation: float = 0.3
     """Prior [m] on the state the smoother restarts from after a relocalisation."""
     relocalization_sigma_heading_deg: float = 3.0
     coupling_sigma: float | None = 1.0
     """[m] Share a track with the neighbour only while the alignment's uncertainty projected at the track
-    is below this (one standard deviation), and not before the estimate is validated; None: always share.
+    is below this (one standard deviation), and only once the estimate is validated or uncontested (see
+    ``couple_before_validation``); None: always share.
     Not used by graph-nocov."""
     register_before_validation: bool = True
+    couple_before_validation: bool = True
+    """Let the tracker use the prior (``initial_alignment`` with its covariance) before it is validated, once a
+    relocalisation check has run and no better-supported alignment is waiting for confirmation; tracker pairs
+    still wait for validation. Off: nothing of the neighbour's is fused until the estimate is validated."""
     """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
     validation_min_support: int = 6
     """The estimate is validated once it explains this many concurrent detection pairs (association-free)."""
@@ -309,6 +318,7 @@ class GraphConfig:
         require(self.relocalization_min_support >= 3, "relocalization_min_support", "must be >= 3")
         require(self.relocalization_ratio >= 1, "relocalization_ratio", "must be >= 1")
         require(self.relocalization_min_simultaneous >= 0, "relocalization_min_simultaneous", "must be >= 0")
+        require(self.relocalization_confirm_support >= 0, "relocalization_confirm_support", "must be >= 0")
         require(self.relocalization_sigma_translation > 0, "relocalization_sigma_translation", "must be > 0")
         require(self.relocalization_sigma_heading_deg > 0, "relocalization_sigma_heading_deg", "must be > 0")
 

@@ -58,8 +58,15 @@ from ..messages import LandmarkEntry, MapShare
 from ..tracking.association import mahalanobis_squared, solve_2x2_inverse
 from ..tracking.tracker import DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
-from .registration import icp_mutual_correspondences, mutual_pairs
-from .relocalization import candidate_pairs, frame_block, ransac_concurrent
+from .registration import icp_mutual_correspondences, mutual_pairs, weighted_arun
+from .relocalization import (
+    Hypothesis,
+    candidate_pairs,
+    concurrent_support,
+    frame_block,
+    inlier_pairs,
+    ransac_concurrent,
+)
 
 __all__ = ["GraphAligner", "GraphStatistics"]
 
@@ -136,6 +143,7 @@ class GraphAligner(Aligner):
         self._rng = np.random.default_rng(zlib.crc32(f"{robot}->{neighbor}".encode()))
         self._gate = float(chi2.ppf(cfg.consistency_probability, 2))
         self._relocalized_at = 0
+        self._candidate: tuple[Hypothesis, float] | None = None
         self._validated = False
         self.use_sightings = cfg.use_sightings == "on"  # "auto" is resolved by whoever knows the scenario
         self._dynamic_buffer: list[DynamicCorrespondence] = []
@@ -188,7 +196,7 @@ class GraphAligner(Aligner):
             self.transform,
             covariance,
             covariance,
-            coupled=self._is_validated(),
+            coupled=self._candidate is None and (self._is_validated() or self._uncontested()),
             coupling_sigma=self.config.coupling_sigma,
         )
 
@@ -343,6 +351,8 @@ class GraphAligner(Aligner):
         no detection counts twice."""
         if not frames or not (self._is_validated() or self.config.register_before_validation):
             return
+        if self._candidate is not None:
+            return  # contested: gated under an estimate that another alignment may replace
         taken_own = {(c.stamp, *c.point) for c in associated}
         taken_theirs = {(c.stamp, *c.neighbor_point) for c in associated}
         rot = rotation(self.transform.theta())
@@ -450,10 +460,15 @@ class GraphAligner(Aligner):
         associations: confirmed by association-free evidence (concurrent detections, or a relocalisation),
         or with a translation uncertainty below ``validation_sigma``. Before that, an association made under
         a loose prior can be wrong and would pull the estimate along with it."""
-        if not self._validated:
+        if not self._validated and self._candidate is None:
             sigma = math.sqrt(max(self.covariance[0, 0], self.covariance[1, 1]))
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
         return self._validated
+
+    def _uncontested(self) -> bool:
+        """Whether the tracker may already use the (unvalidated) prior: ``couple_before_validation`` is on,
+        a relocalisation check has run, and no better-supported alignment is waiting for confirmation."""
+        return self.config.couple_before_validation and self._last_check >= 1 and self._candidate is None
 
     def _icp_distance(self, stamp: float, points: np.ndarray) -> float:
         """Search radius for map correspondences: 3 sigma of where T maps the maps' centre, within limits."""
@@ -493,29 +508,16 @@ class GraphAligner(Aligner):
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
-        if current_support >= cfg.relocalization_min_support:
+        if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
+            self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
-        if current_support * cfg.relocalization_ratio >= possible:
-            return False  # nothing could be supported much better
-        if k - self._last_search < cfg.relocalization_search_periods:
-            return False
-        self._last_search = k
-        best = ransac_concurrent(
-            frames, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng, candidates
-        )
-        if (
-            best is None
-            or best.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support)
-            or best.simultaneous < cfg.relocalization_min_simultaneous
-        ):
-            return False
-        if self._maps is not None:
-            # the landmark maps, where there are any, must not disagree with the new alignment
-            own, theirs = self._maps
-            current_map = len(mutual_pairs(own, theirs, self.transform, cfg.icp_max_distance))
-            new_map = len(mutual_pairs(own, theirs, best.transform, cfg.icp_max_distance))
-            if new_map < current_map:
+        best = self._confirm_candidate(current_support)
+        if best is None:
+            self._propose_candidate(k, t_k, frames, candidates, current_support)
+            if cfg.relocalization_confirm_support or self._candidate is None:
                 return False
+            best, _ = self._candidate  # adopted without waiting for new data
+            self._candidate = None
         logger.info(
             "%s->%s: relocalising at %.1f s: support %d (rms %.2f m, %d simultaneous) against %d now",
             self.robot,
@@ -533,6 +535,67 @@ class GraphAligner(Aligner):
         self._validated = True
         self.stats.relocalizations += 1
         return True
+
+    def _propose_candidate(self, k: int, t_k: float, frames, candidates, current_support: int) -> None:
+        """Search (RANSAC) for an alignment that explains the window's concurrent detections far better than
+        the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
+        cfg = self.config
+        if k - self._last_search < cfg.relocalization_search_periods:
+            return
+        self._last_search = k
+        best = ransac_concurrent(
+            frames, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng, candidates
+        )
+        if (
+            best is None
+            or best.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support)
+            or best.simultaneous < cfg.relocalization_min_simultaneous
+        ):
+            return
+        if self._maps is not None:
+            # the landmark maps, where there are any, must not disagree with the new alignment
+            own, theirs = self._maps
+            current_map = len(mutual_pairs(own, theirs, self.transform, cfg.icp_max_distance))
+            new_map = len(mutual_pairs(own, theirs, best.transform, cfg.icp_max_distance))
+            if new_map < current_map:
+                return
+        self._candidate = (best, self._concurrent[-1][0])  # confirmed on detections after the newest used
+
+    def _confirm_candidate(self, current_support: int) -> Hypothesis | None:
+        """The pending candidate, refined on the whole window, if the concurrent detections that arrived
+        after it was found support it too (RANSAC picks the best of many hypotheses, so the data it chose
+        from flatter a coincidental fit; data it has not seen do not); else None, and it is dropped."""
+        if self._candidate is None:
+            return None
+        cfg = self.config
+        candidate, since = self._candidate
+        self._candidate = None
+        threshold = cfg.relocalization_threshold
+        fresh = [(a, b) for stamp, a, b, _ in self._concurrent if stamp > since + 1e-9]
+        fresh_support = concurrent_support(fresh, candidate.transform, threshold).support
+        fresh_current = concurrent_support(fresh, self.transform, threshold).support
+        if fresh_support < cfg.relocalization_confirm_support or fresh_support < (
+            cfg.relocalization_ratio * fresh_current
+        ):
+            logger.debug(
+                "%s->%s: relocalisation candidate (support %d) not confirmed by new data: %d pairs against %d",
+                self.robot,
+                self.neighbor,
+                candidate.support,
+                fresh_support,
+                fresh_current,
+            )
+            return None
+        frames = [(a, b) for _, a, b, _ in self._concurrent]
+        refined = concurrent_support(frames, candidate.transform, threshold)
+        if refined.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support):
+            return None
+        a, b, _ = inlier_pairs(frames, candidate.transform, threshold)
+        if len(a) >= 2:
+            fitted = concurrent_support(frames, weighted_arun(a, b), threshold)
+            if fitted.support >= refined.support:
+                refined = fitted
+        return refined
 
     def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of

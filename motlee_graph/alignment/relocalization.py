@@ -24,7 +24,7 @@ import numpy as np
 from ..geometry import transform_points
 from .registration import weighted_arun
 
-__all__ = ["Hypothesis", "candidate_pairs", "concurrent_support", "frame_block", "ransac_concurrent"]
+__all__ = ["Hypothesis", "candidate_pairs", "concurrent_support", "frame_block", "inlier_pairs", "ransac_concurrent"]
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ class Hypothesis:
     simultaneous: int = 0
 
 
-def _inliers(frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float):
+def inlier_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float):
     """Mutual nearest-neighbour pairs within ``threshold`` at every stamp: (A points, B points) stacked, and
     the number of stamps with at least two such pairs."""
     sources, targets = [], []
@@ -94,7 +94,7 @@ def concurrent_support(
     frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float
 ) -> Hypothesis:
     """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays)."""
-    a, b, simultaneous = _inliers(frames, transform, threshold)
+    a, b, simultaneous = inlier_pairs(frames, transform, threshold)
     rms = float(np.sqrt(np.mean(np.sum((transform_points(transform, a) - b) ** 2, axis=1)))) if len(a) else np.inf
     return Hypothesis(transform, len(a), rms, simultaneous)
 
@@ -146,7 +146,7 @@ def ransac_concurrent(
             best_transform, best_support = transform, support
     if best_transform is None:
         return None
-    a, b, _ = _inliers(frames, best_transform, threshold)
+    a, b, _ = inlier_pairs(frames, best_transform, threshold)
     if len(a) >= 2:
         refined = concurrent_support(frames, weighted_arun(a, b), threshold)
         if refined.support >= len(a):
