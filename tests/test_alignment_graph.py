@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gtsam
 import numpy as np
 import pytest
@@ -259,3 +261,80 @@ def test_a_failed_smoother_update_restarts_from_the_last_estimate_and_goes_on(ca
     assert "smoother update failed" in caplog.text and "i->j" in caplog.text
     assert aligner.stats.states >= 29  # it went on after the restart
     assert np.median(np.linalg.norm(errors[-10:, :2], axis=1)) < 0.05
+
+
+def _feed_concurrent(aligner, rng, seconds, start, transform_of_frame, points=3):
+    """Stationary robot i; each 10 Hz frame, ``points`` detections and j's view of them through
+    ``transform_of_frame(stamp)`` (None: j sees unrelated points), 2 cm noise."""
+    for k in range(int(seconds * 10)):
+        stamp = start + 0.1 * k
+        own = rng.uniform(-5, 5, (points, 2))
+        transform = transform_of_frame(stamp)
+        if transform is None:
+            theirs = rng.uniform(-15, 15, (points, 2))
+        else:
+            theirs = np.array([transform.transformFrom(p) for p in own]) + rng.normal(0, 0.02, (points, 2))
+        aligner.on_detections(stamp, own, theirs)
+        aligner.on_frame(stamp, Odometry("i", stamp, Pose(0, 0, 0), np.eye(3) * 1e-6), [])
+
+
+RELOCALIZING = GraphConfig(use_static=False, prior_sigma_translation=0.3, prior_sigma_heading_deg=3.0)
+
+
+def test_relocalisation_waits_for_later_detections_to_confirm_the_candidate():
+    """A prior 3 m off: the check at 1 s finds the true alignment but only proposes it (the estimate is
+    contested, so the tracker gets nothing of j's); detections after that support it, so at 2 s the
+    smoother restarts there, validated."""
+    truth = gtsam.Pose2(2.0, -1.0, 0.5)
+    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    aligner = GraphAligner("i", "j", wrong, RELOCALIZING)
+    rng = np.random.default_rng(0)
+    _feed_concurrent(aligner, rng, 1.1, 1000.0, lambda _: truth)
+    assert aligner.stats.relocalizations == 0
+    assert aligner._candidate is not None
+    assert not aligner.estimate(1001.0).coupled
+    _feed_concurrent(aligner, rng, 1.0, 1001.1, lambda _: truth)
+    assert aligner.stats.relocalizations == 1
+    xi = gtsam.Pose2.Logmap(aligner.transform.between(truth))
+    assert np.linalg.norm(xi[:2]) < 0.05 and abs(xi[2]) < np.radians(1.0)
+    assert aligner.estimate(1002.1).coupled
+
+
+def test_a_candidate_that_later_detections_do_not_support_is_never_adopted():
+    """A burst of detections that fits another alignment, then detections that fit none: the candidate
+    is proposed again from the burst while it is in the window, and refused every time."""
+    prior = gtsam.Pose2(2.0, -1.0, 0.5)
+    other = prior.compose(gtsam.Pose2(4.0, 1.0, -0.4))
+    aligner = GraphAligner("i", "j", prior, RELOCALIZING)
+    rng = np.random.default_rng(1)
+    _feed_concurrent(aligner, rng, 1.1, 1000.0, lambda _: other)
+    assert aligner._candidate is not None
+    _feed_concurrent(aligner, rng, 6.0, 1001.1, lambda _: None)
+    assert aligner.stats.relocalizations == 0
+    assert aligner.transform.equals(prior, 1e-9)
+
+
+def test_without_confirmation_the_candidate_is_adopted_at_once():
+    """relocalization_confirm_support = 0: the paper-style one-shot decision (the same burst relocalises)."""
+    prior = gtsam.Pose2(2.0, -1.0, 0.5)
+    other = prior.compose(gtsam.Pose2(4.0, 1.0, -0.4))
+    config = dataclasses.replace(RELOCALIZING, relocalization_confirm_support=0)
+    aligner = GraphAligner("i", "j", prior, config)
+    _feed_concurrent(aligner, np.random.default_rng(1), 1.1, 1000.0, lambda _: other)
+    assert aligner.stats.relocalizations == 1
+    assert np.linalg.norm(gtsam.Pose2.Logmap(aligner.transform.between(other))[:2]) < 0.05
+
+
+def test_the_prior_is_coupled_once_a_check_finds_it_uncontested():
+    """No evidence either way: before the first check nothing is coupled; after it, the prior is (with
+    couple_before_validation), and never without it until the estimate is validated."""
+    prior = gtsam.Pose2(2.0, -1.0, 0.5)
+    for couple, expected in ((True, True), (False, False)):
+        config = dataclasses.replace(RELOCALIZING, couple_before_validation=couple)
+        aligner = GraphAligner("i", "j", prior, config)
+        rng = np.random.default_rng(2)
+        _feed_concurrent(aligner, rng, 0.5, 1000.0, lambda _: None, points=1)
+        assert not aligner.estimate(1000.5).coupled
+        _feed_concurrent(aligner, rng, 1.0, 1000.5, lambda _: None, points=1)
+        assert not aligner._validated
+        assert aligner.estimate(1001.5).coupled is expected
