@@ -18,7 +18,7 @@ tracker:
   own_pose_uncertainty: recent
   pose_uncertainty_horizon: 2.0
   max_position_std: 3.0
-  report_max_position_std: 0.3
+  report_max_coast_std: 0.2
 mapping:
   gate_probability: 0.99
   max_association_distance: 1.0

@@ -7,7 +7,7 @@ tracker:
   coast_frames: 30          # 3 s at 10 Hz: sightings are sparse
   confirm_hits: 2
   tentative_kappa: 8
-  report_max_position_std: null   # coasting between sparse sightings is the normal case, and stays right
+  report_max_coast_std: null   # coasting between sparse sightings is the normal case, and stays right
 alignment:
   graph:
     prior_sigma_translation: 0.05   # exact initial alignment (ground truth at the window start)

@@ -33,7 +33,7 @@ VARIANTS = {
     "static only": ("graph", {"alignment": {"graph": {"use_dynamic": False}}}),
     "dynamic only": ("graph", {"alignment": {"graph": {"use_static": False}}}),
     "own pose: full": ("graph", {"tracker": {"own_pose_uncertainty": "full"}}),
-    "no report limit": ("graph", {"tracker": {"report_max_position_std": None}}),
+    "no report limit": ("graph", {"tracker": {"report_max_coast_std": None}}),
 }
 
 

@@ -74,9 +74,11 @@ class TrackerConfig:
     """[s] The horizon of "recent"."""
     max_position_std: float = 3.0
     """Delete a track whose position standard deviation [m] exceeds this (it is lost)."""
-    report_max_position_std: float | None = 0.3
-    """[m] Report a confirmed track only while its position standard deviation is at most this (a track
-    coasting on a stale velocity is kept for association but not claimed as an object); None: no limit."""
+    report_max_coast_std: float | None = 0.2
+    """[m] Report a confirmed track only while the position variance it has gained since its last update with
+    an observation (by anyone) is at most this squared: a track coasting on a stale velocity is kept for
+    association but not claimed as an object. It is measured from the last update, not as an absolute
+    sigma, so that a track observed only through an uncertain alignment is still reported. None: no limit."""
 
     def __post_init__(self):
         require(self.acceleration_noise > 0, "acceleration_noise", "must be > 0")
@@ -89,8 +91,8 @@ class TrackerConfig:
         require(self.coast_frames >= 1, "coast_frames", "must be >= 1")
         require(self.lost_diffusion > 0, "lost_diffusion", "must be > 0")
         require(
-            self.report_max_position_std is None or self.report_max_position_std > 0,
-            "report_max_position_std",
+            self.report_max_coast_std is None or self.report_max_coast_std > 0,
+            "report_max_coast_std",
             "must be > 0 or null",
         )
         require(self.kappa >= self.coast_frames, "kappa", "must be >= coast_frames")

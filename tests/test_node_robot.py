@@ -29,7 +29,7 @@ def tracker_config(**overrides) -> TrackerConfig:
         coast_frames=10,
         kappa=50,
         gate_probability=0.999,
-        report_max_position_std=None,
+        report_max_coast_std=None,
     )
     base.update(overrides)
     return TrackerConfig(**base)

@@ -34,7 +34,7 @@ def config(**overrides) -> TrackerConfig:
         initial_speed_sigma=1.0,
         coast_frames=10,
         kappa=50,
-        report_max_position_std=None,  # these tests read coasting tracks too
+        report_max_coast_std=None,  # these tests read coasting tracks too
     )
     base.update(overrides)
     return TrackerConfig(**base)

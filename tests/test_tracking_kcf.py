@@ -86,7 +86,7 @@ def config(**overrides) -> TrackerConfig:
         track_gate_probability=1 - 1e-9,
         acceleration_noise=0.7,
         initial_speed_sigma=1.2,
-        report_max_position_std=None,  # these tests read coasting tracks too
+        report_max_coast_std=None,  # these tests read coasting tracks too
     )
     base.update(overrides)
     return TrackerConfig(**base)

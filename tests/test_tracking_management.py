@@ -37,7 +37,7 @@ def config(**overrides) -> TrackerConfig:
         lost_diffusion=1.0,
         max_position_std=3.0,
         consensus=True,
-        report_max_position_std=None,  # these tests read coasting tracks too
+        report_max_coast_std=None,  # these tests read coasting tracks too
     )
     base.update(overrides)
     return TrackerConfig(**base)
@@ -49,6 +49,11 @@ def det(point, cov=R):
 
 def solo_frame(tracker, k, points):
     tracker.begin_frame(k * DT, IDENTITY, ZERO3, [det(p) for p in points])
+    tracker.fuse([])
+
+
+def solo_frame_with(tracker, k, detection):
+    tracker.begin_frame(k * DT, IDENTITY, ZERO3, [detection])
     tracker.fuse([])
 
 
@@ -268,24 +273,40 @@ def test_coasting_track_is_reported_until_coast_frames_then_lost_and_reidentifie
 
 
 def test_coasting_track_too_uncertain_to_report_is_kept_and_reported_again_when_measured():
-    """report_max_position_std: a coasting track whose position sigma passes the limit is withheld (not
-    claimed as an object), but it keeps its id and is reported again as soon as it is measured."""
-    cfg = config(confirm_hits=2, coast_frames=30, kappa=100, acceleration_noise=1.0, report_max_position_std=0.3)
+    """report_max_coast_std: a coasting track whose position variance has grown by more than the limit
+    squared since its last measured update is withheld (not claimed as an object), but it keeps its id and is
+    reported again as soon as it is measured."""
+    cfg = config(confirm_hits=2, coast_frames=30, kappa=100, acceleration_noise=1.0, report_max_coast_std=0.3)
     tracker = KCFTracker("alpha", cfg)
     for k in range(20):
         solo_frame(tracker, k, [[0.05 * k, 0.0]])
     assert reported_ids(tracker) == ["alpha.0"]
-    sigmas, reported = [], []
+    cov = tracker.bank.covariances[0]
+    updated = max(cov[0, 0], cov[1, 1])
+    growth, reported = [], []
     for m in range(1, 25):
         solo_frame(tracker, 19 + m, [])
         cov = tracker.bank.covariances[0]
-        sigmas.append(np.sqrt(max(cov[0, 0], cov[1, 1])))
+        growth.append(max(cov[0, 0], cov[1, 1]) - updated)
         reported.append(reported_ids(tracker) == ["alpha.0"])
-    sigmas, reported = np.array(sigmas), np.array(reported)
+    growth, reported = np.array(growth), np.array(reported)
     assert reported[0] and not reported[-1]  # the limit was crossed while coasting (before coast_frames)
-    np.testing.assert_array_equal(reported, sigmas <= 0.3)
+    np.testing.assert_array_equal(reported, growth <= 0.3**2)
     assert tracker.bank.ids == ["alpha.0"] and not tracker.lost().any()
     solo_frame(tracker, 44, [tracker.bank.states[0, :2]])
+    assert reported_ids(tracker) == ["alpha.0"]
+
+
+def test_a_measured_track_is_reported_however_uncertain_its_measurements():
+    """The limit is on coasting, not on the sigma itself: a track measured every frame with 0.5 m noise
+    (like one seen only through an uncertain alignment) stays reported."""
+    cfg = config(confirm_hits=2, coast_frames=30, kappa=100, report_max_coast_std=0.2)
+    tracker = KCFTracker("alpha", cfg)
+    rng = np.random.default_rng(3)
+    for k in range(30):
+        solo_frame_with(tracker, k, det([0.1 * k + rng.normal(0, 0.5), rng.normal(0, 0.5)], np.eye(2) * 0.25))
+    cov = tracker.bank.covariances[0]
+    assert np.sqrt(max(cov[0, 0], cov[1, 1])) > 0.2
     assert reported_ids(tracker) == ["alpha.0"]
 
 

@@ -31,7 +31,13 @@ _FIELDS = (
     "backup_states",
     "backup_covariances",
     "has_backup",
+    "updated_variance",
 )
+
+
+def position_variance(covariances: np.ndarray) -> np.ndarray:
+    """The larger position variance of each (n, 4, 4) track covariance [m^2]."""
+    return np.maximum(covariances[:, 0, 0], covariances[:, 1, 1])
 
 
 @dataclass
@@ -47,6 +53,8 @@ class TrackBank:
     backup_states: np.ndarray = field(default_factory=lambda: np.zeros((0, 4)))
     backup_covariances: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     has_backup: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    updated_variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    """Position variance [m^2] (larger diagonal entry) right after the last update with an observation."""
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -83,6 +91,7 @@ class TrackBank:
             "backup_states": states.copy(),
             "backup_covariances": covariances.copy(),
             "has_backup": np.zeros(n, dtype=bool),
+            "updated_variance": position_variance(covariances),
         }
         for name in _FIELDS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))

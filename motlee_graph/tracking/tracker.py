@@ -39,7 +39,7 @@ from ..geometry import landmark_drift_jacobian, pose_jacobians, rotation
 from ..io.messages import Detection, Pose, Track, frozen_array
 from ..messages import TrackExchange
 from .association import chi2_gate, gnn_assign, mahalanobis_squared, solve_2x2_inverse
-from .bank import TrackBank
+from .bank import TrackBank, position_variance
 from .kcf import kcf_update
 from .measurements import DriftHistory, information_form, to_local_frame, to_neighbor_frame, transform_tracks
 from .motion import ConstantVelocity
@@ -400,6 +400,7 @@ class KCFTracker:
         bank.states, bank.covariances = kcf_update(
             bank.states, bank.covariances, frame.info_vectors, frame.info_matrices, consensus
         )
+        bank.updated_variance[frame.observed] = position_variance(bank.covariances[frame.observed])
         self._pending, self._correspondences = pending, None  # built on demand, before rows change
         self._snapshot_correspondence_rows()
         self._manage()
@@ -714,11 +715,12 @@ class KCFTracker:
     # ------------------------------------------------------------------------------------------ output
 
     def reported(self) -> np.ndarray:
-        """Rows this robot reports: confirmed, not lost, and (with ``report_max_position_std``) certain enough."""
-        bank, limit = self.bank, self.config.report_max_position_std
+        """Rows this robot reports: confirmed, not lost, and (with ``report_max_coast_std``) not coasting for
+        too long: ``P_xx(now) - P_xx(last observed update) <= limit^2`` (larger position variance)."""
+        bank, limit = self.bank, self.config.report_max_coast_std
         rows = bank.confirmed & (bank.staleness < self.config.coast_frames)
         if limit is not None:
-            rows &= np.maximum(bank.covariances[:, 0, 0], bank.covariances[:, 1, 1]) <= limit**2
+            rows &= position_variance(bank.covariances) - bank.updated_variance <= limit**2
         return rows
 
     def confirmed_tracks(self) -> tuple[Track, ...]:
