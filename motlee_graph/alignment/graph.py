@@ -58,14 +58,14 @@ from ..messages import LandmarkEntry, MapShare
 from ..tracking.association import mahalanobis_squared, solve_2x2_inverse
 from ..tracking.tracker import DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
-from .registration import icp_mutual_correspondences, mutual_pairs, weighted_arun
+from .registration import icp_mutual_correspondences, mutual_pairs
 from .relocalization import (
     Hypothesis,
     candidate_pairs,
     concurrent_support,
     frame_block,
-    inlier_pairs,
     ransac_concurrent,
+    refine_on_inliers,
 )
 
 __all__ = ["GraphAligner", "GraphStatistics"]
@@ -587,15 +587,10 @@ class GraphAligner(Aligner):
             )
             return None
         frames = [(a, b) for _, a, b, _ in self._concurrent]
-        refined = concurrent_support(frames, candidate.transform, threshold)
-        if refined.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support):
+        whole = concurrent_support(frames, candidate.transform, threshold)
+        if whole.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support):
             return None
-        a, b, _ = inlier_pairs(frames, candidate.transform, threshold)
-        if len(a) >= 2:
-            fitted = concurrent_support(frames, weighted_arun(a, b), threshold)
-            if fitted.support >= refined.support:
-                refined = fitted
-        return refined
+        return refine_on_inliers(frames, candidate.transform, threshold)
 
     def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of

@@ -24,7 +24,15 @@ import numpy as np
 from ..geometry import transform_points
 from .registration import weighted_arun
 
-__all__ = ["Hypothesis", "candidate_pairs", "concurrent_support", "frame_block", "inlier_pairs", "ransac_concurrent"]
+__all__ = [
+    "Hypothesis",
+    "candidate_pairs",
+    "concurrent_support",
+    "frame_block",
+    "inlier_pairs",
+    "ransac_concurrent",
+    "refine_on_inliers",
+]
 
 
 @dataclass(frozen=True)
@@ -146,9 +154,17 @@ def ransac_concurrent(
             best_transform, best_support = transform, support
     if best_transform is None:
         return None
-    a, b, _ = inlier_pairs(frames, best_transform, threshold)
+    return refine_on_inliers(frames, best_transform, threshold)
+
+
+def refine_on_inliers(
+    frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float
+) -> Hypothesis:
+    """The least-squares (Arun) fit to ``transform``'s inlier pairs if it explains at least as many pairs,
+    else ``transform`` itself, with its support over ``frames``."""
+    a, b, _ = inlier_pairs(frames, transform, threshold)
     if len(a) >= 2:
         refined = concurrent_support(frames, weighted_arun(a, b), threshold)
         if refined.support >= len(a):
             return refined
-    return concurrent_support(frames, best_transform, threshold)
+    return concurrent_support(frames, transform, threshold)
