@@ -265,11 +265,11 @@ class GraphConfig:
     ``couple_before_validation``); None: always share.
     Not used by graph-nocov."""
     register_before_validation: bool = True
+    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
     couple_before_validation: bool = True
     """Let the tracker use the prior (``initial_alignment`` with its covariance) before it is validated, once a
     relocalisation check has run and no better-supported alignment is waiting for confirmation; tracker pairs
     still wait for validation. Off: nothing of the neighbour's is fused until the estimate is validated."""
-    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
     validation_min_support: int = 6
     """The estimate is validated once it explains this many concurrent detection pairs (association-free)."""
     validation_map_pairs: int = 3
