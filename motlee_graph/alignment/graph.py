@@ -77,6 +77,13 @@ def _key(k: int) -> int:
     return gtsam.symbol("x", k)
 
 
+def _new_smoother(lag: float) -> gtsam.IncrementalFixedLagSmoother:
+    """An empty fixed-lag smoother over ``lag`` seconds."""
+    params = gtsam.ISAM2Params()
+    params.findUnusedFactorSlots = True  # otherwise the factor list grows without bound
+    return gtsam.IncrementalFixedLagSmoother(lag, params)
+
+
 def _unambiguous(d2: np.ndarray, gate: float) -> bool:
     """Exactly one candidate inside the gate."""
     return int(np.count_nonzero(d2 <= gate)) == 1
@@ -116,9 +123,7 @@ class GraphAligner(Aligner):
     def __init__(self, robot: str, neighbor: str, initial: gtsam.Pose2 | None, config: GraphConfig | None = None):
         super().__init__(robot, neighbor)
         self.config = cfg = config or GraphConfig()
-        params = gtsam.ISAM2Params()
-        params.findUnusedFactorSlots = True  # otherwise the factor list grows without bound
-        self.smoother = gtsam.IncrementalFixedLagSmoother(cfg.lag, params)
+        self.smoother = _new_smoother(cfg.lag)
         if initial is not None:
             self.transform = initial
             sigmas = [cfg.prior_sigma_translation] * 2 + [math.radians(cfg.prior_sigma_heading_deg)]
@@ -595,9 +600,7 @@ class GraphAligner(Aligner):
     def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of
         earlier states are dropped (they were formed against the old estimate)."""
-        params = gtsam.ISAM2Params()
-        params.findUnusedFactorSlots = True
-        self.smoother = gtsam.IncrementalFixedLagSmoother(self.config.lag, params)
+        self.smoother = _new_smoother(self.config.lag)
         self._pending.clear()
         self._icp_cache = None
         self.transform = transform

@@ -602,7 +602,7 @@ class KCFTracker:
         if becoming_lost.any():
             self._lose(becoming_lost)
         live = ~(bank.established & (bank.staleness >= cfg.coast_frames))
-        position_std = np.sqrt(np.maximum(bank.covariances[:, 0, 0], bank.covariances[:, 1, 1]))
+        position_std = np.sqrt(position_variance(bank.covariances))
         dead = (
             (~bank.established & (bank.staleness >= cfg.tentative_kappa))
             | (bank.established & (bank.staleness >= cfg.kappa))
