@@ -7,7 +7,12 @@ import numpy as np
 import pytest
 
 from motlee_graph.alignment.registration import icp_mutual_correspondences, mutual_pairs, weighted_arun
-from motlee_graph.alignment.relocalization import concurrent_support, ransac_concurrent
+from motlee_graph.alignment.relocalization import (
+    candidate_pairs,
+    concurrent_support,
+    inlier_pairs,
+    ransac_concurrent,
+)
 from motlee_graph.geometry import rotation, transform_points
 
 
@@ -116,3 +121,49 @@ def test_ransac_finds_the_alignment_of_concurrent_detections_without_association
 
 def test_ransac_needs_candidates():
     assert ransac_concurrent([(np.zeros((0, 2)), np.zeros((1, 2)))], 0.4, 10, np.random.default_rng(0)) is None
+
+
+def _per_stamp_mutual_nearest(frames, transform, threshold):
+    """Brute-force oracle for inlier_pairs: mutual nearest neighbours, stamp by stamp."""
+    sources, targets, simultaneous = [], [], 0
+    for a, b in frames:
+        if not len(a) or not len(b):
+            continue
+        moved = transform_points(transform, a)
+        d = np.linalg.norm(moved[:, None, :] - b[None, :, :], axis=2)
+        rows = [i for i in range(len(a)) if d[:, d[i].argmin()].argmin() == i and d[i].min() <= threshold]
+        sources += [a[i] for i in rows]
+        targets += [b[d[i].argmin()] for i in rows]
+        simultaneous += len(rows) >= 2
+    return np.array(sources).reshape(-1, 2), np.array(targets).reshape(-1, 2), simultaneous
+
+
+def test_inlier_pairs_are_the_mutual_nearest_neighbours_of_each_stamp():
+    rng = np.random.default_rng(5)
+    truth = gtsam.Pose2(1.0, -2.0, 0.4)
+    frames = []
+    for _ in range(40):
+        people = rng.uniform(-3, 3, (int(rng.integers(0, 5)), 2))
+        theirs = transform_points(truth, people) + rng.normal(0, 0.2, people.shape)
+        theirs = np.vstack([theirs, rng.uniform(-3, 3, (int(rng.integers(0, 3)), 2))])
+        frames.append((people, rng.permutation(theirs)))
+    frames.append((np.ones((2, 2)), np.ones((2, 2))))  # exact ties: each point takes the lower index
+    for transform in (truth, truth.compose(gtsam.Pose2(0.3, 0.0, 0.05)), gtsam.Pose2()):
+        a, b, simultaneous = inlier_pairs(frames, transform, 0.4)
+        ref_a, ref_b, ref_simultaneous = _per_stamp_mutual_nearest(frames, transform, 0.4)
+        np.testing.assert_array_equal(a, ref_a)
+        np.testing.assert_array_equal(b, ref_b)
+        assert simultaneous == ref_simultaneous
+    assert len(inlier_pairs(frames, truth, 0.4)[0]) > 40  # the check above is not vacuous
+
+
+def test_batch_supports_equal_one_at_a_time():
+    rng = np.random.default_rng(6)
+    frames = [(rng.uniform(-4, 4, (3, 2)), rng.uniform(-4, 4, (4, 2))) for _ in range(30)]
+    pairs = candidate_pairs(frames)
+    poses = [gtsam.Pose2(*rng.normal(0, 1.0, 3)) for _ in range(50)] + [gtsam.Pose2()]
+    rotations = np.array([pose.rotation().matrix() for pose in poses])
+    translations = np.array([[pose.x(), pose.y()] for pose in poses])
+    batch = pairs.supports(rotations, translations, 1.0)
+    assert list(batch) == [pairs.support(pose, 1.0) for pose in poses]
+    assert batch.max() > 0

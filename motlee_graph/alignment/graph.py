@@ -516,7 +516,7 @@ class GraphAligner(Aligner):
         if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
-        best = self._confirm_candidate(current_support)
+        best = self._confirm_candidate(current_support, frames, candidates)
         if best is None:
             self._propose_candidate(k, t_k, frames, candidates, current_support)
             if cfg.relocalization_confirm_support or self._candidate is None:
@@ -566,7 +566,7 @@ class GraphAligner(Aligner):
                 return
         self._candidate = (best, self._concurrent[-1][0])  # confirmed on detections after the newest used
 
-    def _confirm_candidate(self, current_support: int) -> Hypothesis | None:
+    def _confirm_candidate(self, current_support: int, frames, candidates) -> Hypothesis | None:
         """The pending candidate, refined on the whole window, if the concurrent detections that arrived
         after it was found support it too (RANSAC picks the best of many hypotheses, so the data it chose
         from flatter a coincidental fit; data it has not seen do not); else None, and it is dropped."""
@@ -576,9 +576,11 @@ class GraphAligner(Aligner):
         candidate, since = self._candidate
         self._candidate = None
         threshold = cfg.relocalization_threshold
-        fresh = [(a, b) for stamp, a, b, _ in self._concurrent if stamp > since + 1e-9]
-        fresh_support = concurrent_support(fresh, candidate.transform, threshold).support
-        fresh_current = concurrent_support(fresh, self.transform, threshold).support
+        fresh_entries = [entry for entry in self._concurrent if entry[0] > since + 1e-9]
+        fresh = [(a, b) for _, a, b, _ in fresh_entries]
+        fresh_pairs = candidate_pairs(fresh, [block for *_, block in fresh_entries])
+        fresh_support = concurrent_support(fresh, candidate.transform, threshold, fresh_pairs).support
+        fresh_current = concurrent_support(fresh, self.transform, threshold, fresh_pairs).support
         if fresh_support < cfg.relocalization_confirm_support or fresh_support < (
             cfg.relocalization_ratio * fresh_current
         ):
@@ -591,11 +593,10 @@ class GraphAligner(Aligner):
                 fresh_current,
             )
             return None
-        frames = [(a, b) for _, a, b, _ in self._concurrent]
-        whole = concurrent_support(frames, candidate.transform, threshold)
+        whole = concurrent_support(frames, candidate.transform, threshold, candidates)
         if whole.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support):
             return None
-        return refine_on_inliers(frames, candidate.transform, threshold)
+        return refine_on_inliers(frames, candidate.transform, threshold, candidates)
 
     def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of

@@ -51,23 +51,10 @@ class Hypothesis:
 def inlier_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float):
     """Mutual nearest-neighbour pairs within ``threshold`` at every stamp: (A points, B points) stacked, and
     the number of stamps with at least two such pairs."""
-    sources, targets = [], []
-    simultaneous = 0
-    for a, b in frames:
-        if not len(a) or not len(b):
-            continue
-        moved = transform_points(transform, a)
-        d = np.linalg.norm(moved[:, None, :] - b[None, :, :], axis=2)
-        best_b = d.argmin(axis=1)
-        best_a = d.argmin(axis=0)
-        rows = np.flatnonzero((best_a[best_b] == np.arange(len(a))) & (d[np.arange(len(a)), best_b] <= threshold))
-        if len(rows):
-            sources.append(a[rows])
-            targets.append(b[best_b[rows]])
-            simultaneous += len(rows) >= 2
-    if not sources:
-        return np.zeros((0, 2)), np.zeros((0, 2)), 0
-    return np.vstack(sources), np.vstack(targets), simultaneous
+    return _Candidates(frames).inliers(transform, threshold)
+
+
+_RESIDUALS_PER_CHUNK = 200_000
 
 
 class _Candidates:
@@ -87,7 +74,26 @@ class _Candidates:
         self.b = np.vstack([blk[1] for blk in blocks]) if blocks else np.zeros((0, 2))
         self.a_id = np.concatenate(a_ids) if blocks else np.zeros(0, dtype=int)
         self.b_id = np.concatenate(b_ids) if blocks else np.zeros(0, dtype=int)
+        self.stamp_id = np.repeat(np.arange(len(blocks)), [len(blk[0]) for blk in blocks])
         self.na, self.nb = na, nb
+
+    def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
+        the lower index) and closer than ``threshold``, in stamp order, and the stamps with two or more."""
+        if not len(self.a):
+            return np.zeros((0, 2)), np.zeros((0, 2)), 0
+        distance = np.linalg.norm(transform_points(transform, self.a) - self.b, axis=1)
+        nearest_of_a = np.zeros(len(self.a), dtype=bool)
+        nearest_of_b = np.zeros(len(self.a), dtype=bool)
+        # a point's pairs all lie in its stamp, so nearest per point id is nearest within the stamp
+        for ids, nearest in ((self.a_id, nearest_of_a), (self.b_id, nearest_of_b)):
+            order = np.lexsort((distance, ids))
+            first = np.ones(len(order), dtype=bool)
+            first[1:] = ids[order[1:]] != ids[order[:-1]]
+            nearest[order[first]] = True
+        rows = np.flatnonzero(nearest_of_a & nearest_of_b & (distance <= threshold))
+        simultaneous = int(np.count_nonzero(np.bincount(self.stamp_id[rows]) >= 2)) if len(rows) else 0
+        return self.a[rows], self.b[rows], simultaneous
 
     def support(self, transform: gtsam.Pose2, threshold: float) -> int:
         """Pairs agreeing within ``threshold``, each point counted once (min over the two sides)."""
@@ -97,12 +103,32 @@ class _Candidates:
         used_b = np.count_nonzero(np.bincount(self.b_id[inlier], minlength=self.nb))
         return int(min(used_a, used_b))
 
+    def supports(self, rotations: np.ndarray, translations: np.ndarray, threshold: float) -> np.ndarray:
+        """:meth:`support` of many transforms at once, ``R_h a + t_h`` for (H, 2, 2) rotations and (H, 2)
+        translations; hypotheses are taken in chunks so the (H, N) residuals stay small."""
+        supports = np.zeros(len(rotations), dtype=np.int64)
+        chunk = max(1, _RESIDUALS_PER_CHUNK // max(len(self.a), 1))
+        for start in range(0, len(rotations), chunk):
+            rot, shift = rotations[start : start + chunk], translations[start : start + chunk]
+            moved = np.einsum("hij,nj->hni", rot, self.a) + shift[:, None, :]
+            offset = moved - self.b[None]
+            hyp, pair = np.nonzero(np.einsum("hni,hni->hn", offset, offset) <= threshold**2)
+            used_a = np.bincount(np.unique(hyp * self.na + self.a_id[pair]) // self.na, minlength=len(rot))
+            used_b = np.bincount(np.unique(hyp * self.nb + self.b_id[pair]) // self.nb, minlength=len(rot))
+            supports[start : start + chunk] = np.minimum(used_a, used_b)
+        return supports
+
 
 def concurrent_support(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float
+    frames: Sequence[tuple[np.ndarray, np.ndarray]],
+    transform: gtsam.Pose2,
+    threshold: float,
+    candidates: _Candidates | None = None,
 ) -> Hypothesis:
-    """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays)."""
-    a, b, simultaneous = inlier_pairs(frames, transform, threshold)
+    """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays);
+    ``candidates``, if given, must be :func:`candidate_pairs` of the same frames (it saves building them)."""
+    candidates = candidates if candidates is not None else _Candidates(frames)
+    a, b, simultaneous = candidates.inliers(transform, threshold)
     rms = float(np.sqrt(np.mean(np.sum((transform_points(transform, a) - b) ** 2, axis=1)))) if len(a) else np.inf
     return Hypothesis(transform, len(a), rms, simultaneous)
 
@@ -142,29 +168,39 @@ def ransac_concurrent(
         return None
     first = rng.integers(0, len(candidates.a), size=iterations)
     second = rng.integers(0, len(candidates.a), size=iterations)
-    best_transform, best_support = None, -1
-    for i, j in zip(first, second, strict=True):
-        a1, a2, b1, b2 = candidates.a[i], candidates.a[j], candidates.b[i], candidates.b[j]
-        span_a = np.linalg.norm(a1 - a2)
-        if span_a < 2.0 * threshold or abs(span_a - np.linalg.norm(b1 - b2)) > threshold:
-            continue
-        transform = weighted_arun(np.array([a1, a2]), np.array([b1, b2]))
-        support = candidates.support(transform, threshold)
-        if support > best_support:
-            best_transform, best_support = transform, support
-    if best_transform is None:
+    span_a = candidates.a[first] - candidates.a[second]
+    span_b = candidates.b[first] - candidates.b[second]
+    length_a = np.linalg.norm(span_a, axis=1)
+    usable = (length_a >= 2.0 * threshold) & (np.abs(length_a - np.linalg.norm(span_b, axis=1)) <= threshold)
+    if not usable.any():
         return None
-    return refine_on_inliers(frames, best_transform, threshold)
+    first, second, span_a, span_b = first[usable], second[usable], span_a[usable], span_b[usable]
+    # the two-pair rigid fit in closed form: R turns a1 - a2 onto b1 - b2, and maps midpoint onto midpoint
+    angle = np.arctan2(span_a[:, 0] * span_b[:, 1] - span_a[:, 1] * span_b[:, 0], np.einsum("hi,hi->h", span_a, span_b))
+    cos, sin = np.cos(angle), np.sin(angle)
+    rotations = np.stack([np.stack([cos, -sin], axis=1), np.stack([sin, cos], axis=1)], axis=1)
+    mid_a = 0.5 * (candidates.a[first] + candidates.a[second])
+    mid_b = 0.5 * (candidates.b[first] + candidates.b[second])
+    translations = mid_b - np.einsum("hij,hj->hi", rotations, mid_a)
+    best = int(np.argmax(candidates.supports(rotations, translations, threshold)))  # the first of the best
+    i, j = first[best], second[best]
+    transform = weighted_arun(candidates.a[[i, j]], candidates.b[[i, j]])
+    return refine_on_inliers(frames, transform, threshold, candidates)
 
 
 def refine_on_inliers(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float
+    frames: Sequence[tuple[np.ndarray, np.ndarray]],
+    transform: gtsam.Pose2,
+    threshold: float,
+    candidates: _Candidates | None = None,
 ) -> Hypothesis:
     """The least-squares (Arun) fit to ``transform``'s inlier pairs if it explains at least as many pairs,
-    else ``transform`` itself, with its support over ``frames``."""
-    a, b, _ = inlier_pairs(frames, transform, threshold)
+    else ``transform`` itself, with its support over ``frames`` (``candidates`` as in
+    :func:`concurrent_support`)."""
+    candidates = candidates if candidates is not None else _Candidates(frames)
+    a, b, _ = candidates.inliers(transform, threshold)
     if len(a) >= 2:
-        refined = concurrent_support(frames, weighted_arun(a, b), threshold)
+        refined = concurrent_support(frames, weighted_arun(a, b), threshold, candidates)
         if refined.support >= len(a):
             return refined
-    return concurrent_support(frames, transform, threshold)
+    return concurrent_support(frames, transform, threshold, candidates)
