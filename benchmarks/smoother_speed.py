@@ -6,6 +6,9 @@ the iSAM2 update and the marginal covariance), and all the aligner's work per pe
 frame's correspondences and every map share, with its ICP, into factors). The target applies to the latter.
 Also reports the whole replay's wall time against the log's duration (real-time factor; all robots in one process).
 
+open3d is imported before any replay: the library imports it lazily, on the first ICP, and that one-off import
+(about 0.5 s) would otherwise be charged to whichever pair runs ICP first.
+
 Target (issue 4): <= 2 ms per pair per period. Prints a markdown table; exits 1 when it is missed.
 Usage: `.venv/bin/python benchmarks/smoother_speed.py [LOG.mcap ...]`.
 """
@@ -24,6 +27,8 @@ TARGET_MS = 2.0
 
 
 def measure(log: Path) -> dict:
+    import open3d  # noqa: F401  (see the module docstring)
+
     holder = {}
 
     def keep(stamp, outputs, robots):

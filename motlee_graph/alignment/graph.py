@@ -192,6 +192,13 @@ class GraphAligner(Aligner):
             return self.covariance
         return self.covariance + self.drift_rate() * max(0.0, stamp - self._state_stamp)
 
+    def _covariances_at(self, stamps: np.ndarray) -> np.ndarray:
+        """:meth:`_covariance_at` of each of (n,) stamps: (n, 3, 3)."""
+        if self._state_stamp is None:
+            return np.broadcast_to(self.covariance, (len(stamps), 3, 3))
+        gaps = np.maximum(0.0, stamps - self._state_stamp)
+        return self.covariance + self.drift_rate() * gaps[:, None, None]
+
     def estimate(self, stamp: float) -> AlignmentEstimate:
         covariance = self._covariance_at(stamp)
         if not self.config.feed_covariance:  # graph-nocov: the estimate alone, as if it were exact
@@ -275,7 +282,8 @@ class GraphAligner(Aligner):
     # ------------------------------------------------------------------------------------------ factors
 
     def _noise(self, covariance: np.ndarray) -> gtsam.noiseModel.Base:
-        gaussian = gtsam.noiseModel.Gaussian.Covariance(symmetrize(covariance))
+        """The factor noise model for a symmetric 2x2 ``covariance`` (robust if configured)."""
+        gaussian = gtsam.noiseModel.Gaussian.Covariance(covariance)
         if self._kernel is None:
             return gaussian
         return gtsam.noiseModel.Robust.Create(self._kernel, gaussian)
@@ -315,6 +323,7 @@ class GraphAligner(Aligner):
         d2 = np.einsum("ni,nij,nj->n", residual, solve_2x2_inverse(test_cov), residual)
         accepted = fresh & (d2 <= self._gate)
         self.stats.rejected += int((fresh & ~accepted).sum())
+        point_cov = symmetrize(point_cov)
         for index in np.flatnonzero(accepted):
             k = int(ks[index])
             factor = gtsam.KnownLandmarkFactor2Pose2(_key(k), p_i[index], p_j[index], self._noise(point_cov[index]))
@@ -360,23 +369,32 @@ class GraphAligner(Aligner):
             return  # contested: gated under an estimate that another alignment may replace
         taken_own = {(c.stamp, *c.point) for c in associated}
         taken_theirs = {(c.stamp, *c.neighbor_point) for c in associated}
+        own_rows, their_rows = [], []  # (stamp, point, covariance, frame) of the detections left
+        for frame, (stamp, own, own_noise, theirs, their_noise) in enumerate(frames):
+            own_rows += [
+                (stamp, p, c, frame) for p, c in zip(own, own_noise, strict=True) if (stamp, *p) not in taken_own
+            ]
+            their_rows += [
+                (stamp, p, c, frame)
+                for p, c in zip(theirs, their_noise, strict=True)
+                if (stamp, *p) not in taken_theirs
+            ]
+        if not own_rows or not their_rows:
+            return
+        stamps, a, ca, frame_a = (np.array(column) for column in zip(*own_rows, strict=True))
+        _, b, cb, frame_b = (np.array(column) for column in zip(*their_rows, strict=True))
         rot = rotation(self.transform.theta())
-        rows = []
-        for stamp, own, own_noise, theirs, their_noise in frames:
-            keep_a = np.array([(stamp, *p) not in taken_own for p in own])
-            keep_b = np.array([(stamp, *p) not in taken_theirs for p in theirs])
-            a, ca, b, cb = own[keep_a], own_noise[keep_a], theirs[keep_b], their_noise[keep_b]
-            if not len(a) or not len(b):
-                continue
-            jac = pose_jacobians(rot, a)
-            s_a = rot @ ca @ rot.T + jac @ self._covariance_at(stamp) @ np.swapaxes(jac, 1, 2)
-            inside = mahalanobis_squared(transform_points(self.transform, a), s_a, b, cb) <= self._gate
-            for i, j in zip(*np.nonzero(inside), strict=True):
-                if inside[i].sum() == 1 and inside[:, j].sum() == 1:
-                    rows.append((stamp, a[i], ca[i], b[j], cb[j]))
-        if rows:
-            columns = [np.array(column) for column in zip(*rows, strict=True)]
-            self.stats.registered_factors += self._consider(*columns)
+        jac = pose_jacobians(rot, a)
+        s_a = rot @ ca @ rot.T + jac @ self._covariances_at(stamps) @ np.swapaxes(jac, 1, 2)
+        rows, cols = np.nonzero(frame_a[:, None] == frame_b[None, :])  # every pair of one stamp
+        innovation = transform_points(self.transform, a)[rows] - b[cols]
+        d2 = np.einsum("ni,nij,nj->n", innovation, solve_2x2_inverse(s_a[rows] + cb[cols]), innovation)
+        inside = d2 <= self._gate
+        rows, cols = rows[inside], cols[inside]
+        only = (np.bincount(rows, minlength=len(a))[rows] == 1) & (np.bincount(cols, minlength=len(b))[cols] == 1)
+        rows, cols = rows[only], cols[only]
+        if len(rows):
+            self.stats.registered_factors += self._consider(stamps[rows], a[rows], ca[rows], b[cols], cb[cols])
 
     def _add_dynamic(self, correspondences: Sequence[DynamicCorrespondence]) -> None:
         if not self._is_validated():
@@ -506,10 +524,10 @@ class GraphAligner(Aligner):
             return False
         self._last_check = k
         frames = [(a, b) for _, a, b, _ in self._concurrent]
-        possible = sum(min(len(a), len(b)) for a, b in frames)
+        candidates = candidate_pairs(frames, [block for *_, block in self._concurrent])
+        possible = candidates.possible
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
-        candidates = candidate_pairs(frames, [block for *_, block in self._concurrent])
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate

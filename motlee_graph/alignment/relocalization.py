@@ -58,24 +58,28 @@ _RESIDUALS_PER_CHUNK = 200_000
 
 
 class _Candidates:
-    """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points."""
+    """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points and stamps."""
 
     def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], blocks: Sequence[tuple] | None = None):
         blocks = list(blocks) if blocks is not None else [frame_block(a, b) for a, b in frames]
         blocks = [blk for blk in blocks if len(blk[0])]
-        na = nb = 0
-        a_ids, b_ids = [], []
-        for _, _, a_local, b_local, n_a, n_b in blocks:
-            a_ids.append(a_local + na)
-            b_ids.append(b_local + nb)
-            na += n_a
-            nb += n_b
-        self.a = np.vstack([blk[0] for blk in blocks]) if blocks else np.zeros((0, 2))
-        self.b = np.vstack([blk[1] for blk in blocks]) if blocks else np.zeros((0, 2))
-        self.a_id = np.concatenate(a_ids) if blocks else np.zeros(0, dtype=int)
-        self.b_id = np.concatenate(b_ids) if blocks else np.zeros(0, dtype=int)
-        self.stamp_id = np.repeat(np.arange(len(blocks)), [len(blk[0]) for blk in blocks])
-        self.na, self.nb = na, nb
+        if not blocks:
+            self.a, self.b = np.zeros((0, 2)), np.zeros((0, 2))
+            self.a_id = self.b_id = self.stamp_id = np.zeros(0, dtype=int)
+            self.na = self.nb = self.possible = 0
+            return
+        sizes = np.array([len(blk[0]) for blk in blocks])
+        n_a = np.array([blk[4] for blk in blocks])
+        n_b = np.array([blk[5] for blk in blocks])
+        self.stamp_id = np.repeat(np.arange(len(blocks)), sizes)
+        self.a = np.concatenate([blk[0] for blk in blocks])
+        self.b = np.concatenate([blk[1] for blk in blocks])
+        # point ids run on over the stamps: a stamp's local ids are offset by the points of those before it
+        self.a_id = np.concatenate([blk[2] for blk in blocks]) + np.repeat(np.cumsum(n_a) - n_a, sizes)
+        self.b_id = np.concatenate([blk[3] for blk in blocks]) + np.repeat(np.cumsum(n_b) - n_b, sizes)
+        self.na, self.nb = int(n_a.sum()), int(n_b.sum())
+        self.possible = int(np.minimum(n_a, n_b).sum())
+        """The most pairs any transform could explain: sum over stamps of min(|A_t|, |B_t|)."""
 
     def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
         """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
@@ -137,13 +141,15 @@ def frame_block(a: np.ndarray, b: np.ndarray) -> tuple:
     """The candidate pairs of one stamp: (A repeated, B tiled, A ids, B ids, len A, len B)."""
     a = np.asarray(a, dtype=float).reshape(-1, 2)
     b = np.asarray(b, dtype=float).reshape(-1, 2)
+    n_a, n_b = len(a), len(b)
+    pair = np.arange(n_a * n_b)
     return (
-        np.repeat(a, len(b), axis=0),
-        np.tile(b, (len(a), 1)),
-        np.repeat(np.arange(len(a)), len(b)),
-        np.tile(np.arange(len(b)), len(a)),
-        len(a),
-        len(b),
+        np.repeat(a, n_b, axis=0),
+        np.broadcast_to(b, (n_a, n_b, 2)).reshape(-1, 2),
+        pair // max(n_b, 1),
+        pair % max(n_b, 1),
+        n_a,
+        n_b,
     )
 
 
