@@ -62,21 +62,19 @@ class _Candidates:
 
     def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], blocks: Sequence[tuple] | None = None):
         blocks = list(blocks) if blocks is not None else [frame_block(a, b) for a, b in frames]
-        blocks = [blk for blk in blocks if len(blk[0])]
         if not blocks:
             self.a, self.b = np.zeros((0, 2)), np.zeros((0, 2))
             self.a_id = self.b_id = self.stamp_id = np.zeros(0, dtype=int)
             self.na = self.nb = self.possible = 0
             return
-        sizes = np.array([len(blk[0]) for blk in blocks])
-        n_a = np.array([blk[4] for blk in blocks])
-        n_b = np.array([blk[5] for blk in blocks])
+        a, b, a_local, b_local, n_a, n_b = zip(*blocks, strict=True)
+        n_a, n_b = np.array(n_a), np.array(n_b)
+        sizes = n_a * n_b
         self.stamp_id = np.repeat(np.arange(len(blocks)), sizes)
-        self.a = np.concatenate([blk[0] for blk in blocks])
-        self.b = np.concatenate([blk[1] for blk in blocks])
+        self.a, self.b = np.concatenate(a), np.concatenate(b)
         # point ids run on over the stamps: a stamp's local ids are offset by the points of those before it
-        self.a_id = np.concatenate([blk[2] for blk in blocks]) + np.repeat(np.cumsum(n_a) - n_a, sizes)
-        self.b_id = np.concatenate([blk[3] for blk in blocks]) + np.repeat(np.cumsum(n_b) - n_b, sizes)
+        self.a_id = np.concatenate(a_local) + np.repeat(np.cumsum(n_a) - n_a, sizes)
+        self.b_id = np.concatenate(b_local) + np.repeat(np.cumsum(n_b) - n_b, sizes)
         self.na, self.nb = int(n_a.sum()), int(n_b.sum())
         self.possible = int(np.minimum(n_a, n_b).sum())
         """The most pairs any transform could explain: sum over stamps of min(|A_t|, |B_t|)."""
@@ -143,14 +141,8 @@ def frame_block(a: np.ndarray, b: np.ndarray) -> tuple:
     b = np.asarray(b, dtype=float).reshape(-1, 2)
     n_a, n_b = len(a), len(b)
     pair = np.arange(n_a * n_b)
-    return (
-        np.repeat(a, n_b, axis=0),
-        np.broadcast_to(b, (n_a, n_b, 2)).reshape(-1, 2),
-        pair // max(n_b, 1),
-        pair % max(n_b, 1),
-        n_a,
-        n_b,
-    )
+    a_local, b_local = pair // max(n_b, 1), pair % max(n_b, 1)
+    return a[a_local], b[b_local], a_local, b_local, n_a, n_b
 
 
 def candidate_pairs(
