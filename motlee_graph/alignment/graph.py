@@ -255,13 +255,11 @@ class GraphAligner(Aligner):
                 self._add_sightings(stamp, own, own_noise, neighbor, neighbor_noise, own_pose, neighbor_pose)
             if not len(own) or not len(neighbor):
                 return
+            own, neighbor = np.array(own), np.array(neighbor)  # copies: both buffers outlive the caller's arrays
             if self.config.use_dynamic and own_noise is not None and neighbor_noise is not None:
-                self._detection_buffer.append(
-                    (stamp, np.array(own), np.array(own_noise), np.array(neighbor), np.array(neighbor_noise))
-                )
+                self._detection_buffer.append((stamp, own, np.array(own_noise), neighbor, np.array(neighbor_noise)))
             if not self.config.relocalization:
                 return
-            own, neighbor = np.array(own), np.array(neighbor)
             self._concurrent.append((stamp, own, neighbor, frame_block(own, neighbor)))
             while self._concurrent and self._concurrent[0][0] < stamp - self.config.relocalization_window:
                 self._concurrent.popleft()
