@@ -63,7 +63,6 @@ from .relocalization import (
     Hypothesis,
     candidate_pairs,
     concurrent_support,
-    frame_block,
     ransac_concurrent,
     refine_on_inliers,
 )
@@ -144,7 +143,7 @@ class GraphAligner(Aligner):
         self._own_landmarks: dict[str, _Observation] = {}
         self._neighbor_landmarks: dict[str, _Observation] = {}
         self._dynamic_seen: dict[str, int] = {}
-        self._concurrent: deque[tuple[float, np.ndarray, np.ndarray, tuple]] = deque()
+        self._concurrent: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._rng = np.random.default_rng(zlib.crc32(f"{robot}->{neighbor}".encode()))
         self._gate = float(chi2.ppf(cfg.consistency_probability, 2))
         self._relocalized_at = 0
@@ -260,7 +259,7 @@ class GraphAligner(Aligner):
                 self._detection_buffer.append((stamp, own, np.array(own_noise), neighbor, np.array(neighbor_noise)))
             if not self.config.relocalization:
                 return
-            self._concurrent.append((stamp, own, neighbor, frame_block(own, neighbor)))
+            self._concurrent.append((stamp, own, neighbor))
             while self._concurrent and self._concurrent[0][0] < stamp - self.config.relocalization_window:
                 self._concurrent.popleft()
 
@@ -521,8 +520,8 @@ class GraphAligner(Aligner):
         if k - self._last_check < cfg.relocalization_check_periods:
             return False
         self._last_check = k
-        frames = [(a, b) for _, a, b, _ in self._concurrent]
-        candidates = candidate_pairs(frames, [block for *_, block in self._concurrent])
+        frames = [(a, b) for _, a, b in self._concurrent]
+        candidates = candidate_pairs(frames)
         possible = candidates.possible
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
@@ -592,9 +591,8 @@ class GraphAligner(Aligner):
         candidate, since = self._candidate
         self._candidate = None
         threshold = cfg.relocalization_threshold
-        fresh_entries = [entry for entry in self._concurrent if entry[0] > since + 1e-9]
-        fresh = [(a, b) for _, a, b, _ in fresh_entries]
-        fresh_pairs = candidate_pairs(fresh, [block for *_, block in fresh_entries])
+        fresh = [(a, b) for stamp, a, b in self._concurrent if stamp > since + 1e-9]
+        fresh_pairs = candidate_pairs(fresh)
         fresh_support = concurrent_support(fresh, candidate.transform, threshold, fresh_pairs).support
         fresh_current = concurrent_support(fresh, self.transform, threshold, fresh_pairs).support
         if fresh_support < cfg.relocalization_confirm_support or fresh_support < (

@@ -28,7 +28,6 @@ __all__ = [
     "Hypothesis",
     "candidate_pairs",
     "concurrent_support",
-    "frame_block",
     "inlier_pairs",
     "ransac_concurrent",
     "refine_on_inliers",
@@ -60,22 +59,23 @@ _RESIDUALS_PER_CHUNK = 200_000
 class _Candidates:
     """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points and stamps."""
 
-    def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]], blocks: Sequence[tuple] | None = None):
-        blocks = list(blocks) if blocks is not None else [frame_block(a, b) for a, b in frames]
-        if not blocks:
-            self.a, self.b = np.zeros((0, 2)), np.zeros((0, 2))
-            self.a_id = self.b_id = self.stamp_id = np.zeros(0, dtype=int)
-            self.na = self.nb = self.possible = 0
-            return
-        a, b, a_local, b_local, n_a, n_b = zip(*blocks, strict=True)
-        n_a, n_b = np.array(n_a), np.array(n_b)
-        sizes = n_a * n_b
-        self.stamp_id = np.repeat(np.arange(len(blocks)), sizes)
-        self.a, self.b = np.concatenate(a), np.concatenate(b)
-        # point ids run on over the stamps: a stamp's local ids are offset by the points of those before it
-        self.a_id = np.concatenate(a_local) + np.repeat(np.cumsum(n_a) - n_a, sizes)
-        self.b_id = np.concatenate(b_local) + np.repeat(np.cumsum(n_b) - n_b, sizes)
-        self.na, self.nb = int(n_a.sum()), int(n_b.sum())
+    def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]]):
+        frames = [
+            (np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)) for a, b in frames
+        ]
+        n_a = np.array([len(a) for a, _ in frames], dtype=int)
+        n_b = np.array([len(b) for _, b in frames], dtype=int)
+        points_a = np.concatenate([a for a, _ in frames]) if frames else np.zeros((0, 2))
+        points_b = np.concatenate([b for _, b in frames]) if frames else np.zeros((0, 2))
+        # every (a, b) of one stamp, stamp by stamp, a-major: point i of A_t pairs with all of B_t
+        stamp_of_a = np.repeat(np.arange(len(frames)), n_a)
+        self.a_id = np.repeat(np.arange(len(points_a)), n_b[stamp_of_a])
+        first_b = np.cumsum(n_b) - n_b
+        first_pair = np.cumsum(n_b[stamp_of_a]) - n_b[stamp_of_a]
+        self.b_id = first_b[stamp_of_a][self.a_id] + np.arange(len(self.a_id)) - first_pair[self.a_id]
+        self.stamp_id = stamp_of_a[self.a_id]
+        self.a, self.b = points_a[self.a_id], points_b[self.b_id]
+        self.na, self.nb = len(points_a), len(points_b)
         self.possible = int(np.minimum(n_a, n_b).sum())
         """The most pairs any transform could explain: sum over stamps of min(|A_t|, |B_t|)."""
 
@@ -135,22 +135,9 @@ def concurrent_support(
     return Hypothesis(transform, len(a), rms, simultaneous)
 
 
-def frame_block(a: np.ndarray, b: np.ndarray) -> tuple:
-    """The candidate pairs of one stamp: (A repeated, B tiled, A ids, B ids, len A, len B)."""
-    a = np.asarray(a, dtype=float).reshape(-1, 2)
-    b = np.asarray(b, dtype=float).reshape(-1, 2)
-    n_a, n_b = len(a), len(b)
-    pair = np.arange(n_a * n_b)
-    a_local, b_local = pair // max(n_b, 1), pair % max(n_b, 1)
-    return a[a_local], b[b_local], a_local, b_local, n_a, n_b
-
-
-def candidate_pairs(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]], blocks: Sequence[tuple] | None = None
-) -> _Candidates:
-    """Every concurrent pair of ``frames`` (from precomputed :func:`frame_block` s if given), for
-    :func:`ransac_concurrent` and quick support counts."""
-    return _Candidates(frames, blocks)
+def candidate_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
+    """Every concurrent pair of ``frames``, for :func:`ransac_concurrent` and quick support counts."""
+    return _Candidates(frames)
 
 
 def ransac_concurrent(
