@@ -166,4 +166,16 @@ def test_batch_supports_equal_one_at_a_time():
     translations = np.array([[pose.x(), pose.y()] for pose in poses])
     batch = pairs.supports(rotations, translations, 1.0)
     assert list(batch) == [pairs.support(pose, 1.0) for pose in poses]
+
+    def brute_force(pose):  # pairs within 1 m at their stamp, each point counted once, min over the two sides
+        close = [
+            (t, i, j)
+            for t, (a, b) in enumerate(frames)
+            for i, p in enumerate(transform_points(pose, a))
+            for j, q in enumerate(b)
+            if np.linalg.norm(p - q) <= 1.0
+        ]
+        return min(len({(t, i) for t, i, _ in close}), len({(t, j) for t, _, j in close}))
+
+    assert list(batch) == [brute_force(pose) for pose in poses]
     assert batch.max() > 0

@@ -99,14 +99,11 @@ class _Candidates:
 
     def support(self, transform: gtsam.Pose2, threshold: float) -> int:
         """Pairs agreeing within ``threshold``, each point counted once (min over the two sides)."""
-        residual = np.linalg.norm(transform_points(transform, self.a) - self.b, axis=1)
-        inlier = residual <= threshold
-        used_a = np.count_nonzero(np.bincount(self.a_id[inlier], minlength=self.na))
-        used_b = np.count_nonzero(np.bincount(self.b_id[inlier], minlength=self.nb))
-        return int(min(used_a, used_b))
+        rotation = np.array(transform.rotation().matrix())[None]
+        return int(self.supports(rotation, np.array([[transform.x(), transform.y()]]), threshold)[0])
 
     def supports(self, rotations: np.ndarray, translations: np.ndarray, threshold: float) -> np.ndarray:
-        """:meth:`support` of many transforms at once, ``R_h a + t_h`` for (H, 2, 2) rotations and (H, 2)
+        """:meth:`support` of many transforms ``R_h a + t_h`` at once, for (H, 2, 2) rotations and (H, 2)
         translations; hypotheses are taken in chunks so the (H, N) residuals stay small."""
         supports = np.zeros(len(rotations), dtype=np.int64)
         chunk = max(1, _RESIDUALS_PER_CHUNK // max(len(self.a), 1))
