@@ -76,6 +76,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
     logs = args.logs or [ROOT / "data" / "mobile.mcap", ROOT / "data" / "static.mcap"]
+    missing = [str(log) for log in logs if not log.is_file()]
+    if missing:
+        parser.error(f"log file not found: {', '.join(missing)}")
     print(f"Medians over {args.repeats} replays per log; times per neighbour pair per period.\n")
     print(
         "| log | pairs | smoother update, mean [ms] | ... slowest pair [ms] | all aligner work, mean [ms] "
