@@ -503,13 +503,7 @@ class GraphAligner(Aligner):
     def _start(self, stamp: float, pose: gtsam.Pose2, covariance: np.ndarray) -> None:
         self._t0 = stamp
         self._k = 0
-        graph = gtsam.NonlinearFactorGraph()
-        graph.add(gtsam.PriorFactorPose2(_key(0), self.transform, gtsam.noiseModel.Diagonal.Sigmas(self._prior_sigmas)))
-        values = gtsam.Values()
-        values.insert(_key(0), self.transform)
-        stamps = gtsam.FixedLagSmootherKeyTimestampMap()
-        stamps.insert((_key(0), stamp))
-        self.smoother.update(graph, values, stamps)
+        self._insert_first_state(0, stamp, self.transform, gtsam.noiseModel.Diagonal.Sigmas(self._prior_sigmas))
         self._state_stamp = stamp
         self._own_at_state = (pose, np.array(covariance))
         self.stats.states = 1
@@ -620,14 +614,18 @@ class GraphAligner(Aligner):
         self._icp_cache = None
         self.transform = transform
         self.covariance = nearest_spd(covariance, 1e-12)
+        self._insert_first_state(k, t_k, transform, gtsam.noiseModel.Gaussian.Covariance(self.covariance))
+        self._relocalized_at = k
+
+    def _insert_first_state(self, k: int, t_k: float, transform: gtsam.Pose2, noise: gtsam.noiseModel.Base) -> None:
+        """Start the (empty) smoother's window at X_k = ``transform`` with a prior of ``noise`` on it."""
         graph = gtsam.NonlinearFactorGraph()
-        graph.add(gtsam.PriorFactorPose2(_key(k), transform, gtsam.noiseModel.Gaussian.Covariance(self.covariance)))
+        graph.add(gtsam.PriorFactorPose2(_key(k), transform, noise))
         values = gtsam.Values()
         values.insert(_key(k), transform)
         stamps = gtsam.FixedLagSmootherKeyTimestampMap()
         stamps.insert((_key(k), t_k))
         self.smoother.update(graph, values, stamps)
-        self._relocalized_at = k
 
     def _advance(self, stamp: float, pose: gtsam.Pose2, covariance: np.ndarray) -> None:
         """Add the next state with its random-walk factor and every pending correspondence, then update."""
