@@ -212,7 +212,9 @@ class GraphConfig:
     consistency check at the start."""
     prior_sigma_heading_deg: float = 3.0
     unknown_prior_sigma_translation: float = 10.0
-    """Prior [m] when initial_alignment is unknown (the estimate starts at identity)."""
+    """Prior [m] when initial_alignment is unknown (the estimate starts at identity). The reported Sigma_i^j
+    also adds this (and the heading below) while the estimate is not trusted: before the first relocalisation
+    check, unless validated, and while a relocalisation candidate waits. The tracker's covariance does not."""
     unknown_prior_sigma_heading_deg: float = 90.0
     attach: Literal["observed", "newest"] = "observed"
     """Attach each correspondence to the state of the period it was observed in (with the drift since then

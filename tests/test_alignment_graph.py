@@ -338,3 +338,33 @@ def test_the_prior_is_coupled_once_a_check_finds_it_uncontested():
         _feed_concurrent(aligner, rng, 1.0, 1000.5, lambda _: None, points=1)
         assert not aligner._validated
         assert aligner.estimate(1001.5).coupled is expected
+
+
+def test_an_untrusted_estimate_reports_the_unknown_prior_covariance():
+    """A prior 3 m off: while the estimate is not trusted (before the first check, then while the candidate
+    waits) the reported Sigma_i^j adds the unknown-prior covariance, so the prior's error is within the
+    95 % bound; the tracker's covariance is the smoother's throughout. Once relocalised, both agree."""
+    truth = gtsam.Pose2(2.0, -1.0, 0.5)
+    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    config = RELOCALIZING
+    unknown = np.diag(
+        [config.unknown_prior_sigma_translation**2] * 2 + [np.radians(config.unknown_prior_sigma_heading_deg) ** 2]
+    )
+    aligner = GraphAligner("i", "j", wrong, config)
+    rng = np.random.default_rng(0)
+
+    def nees(estimate, covariance):
+        xi = gtsam.Pose2.Logmap(estimate.transform.between(truth))
+        return float(xi @ np.linalg.solve(covariance, xi))
+
+    for seconds, start in ((0.5, 1000.0), (0.6, 1000.5)):  # before the first check, then a candidate waits
+        _feed_concurrent(aligner, rng, seconds, start, lambda _: truth)
+        estimate = aligner.estimate(start + seconds)
+        assert not estimate.coupled
+        np.testing.assert_allclose(estimate.covariance, estimate.tracker_covariance + unknown)
+        assert nees(estimate, estimate.covariance) < 7.815 < nees(estimate, estimate.tracker_covariance)
+    assert aligner._candidate is not None
+    _feed_concurrent(aligner, rng, 1.0, 1001.1, lambda _: truth)
+    estimate = aligner.estimate(1002.1)
+    assert estimate.coupled and aligner.stats.relocalizations == 1
+    np.testing.assert_array_equal(estimate.covariance, estimate.tracker_covariance)

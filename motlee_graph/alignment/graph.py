@@ -123,13 +123,18 @@ class GraphAligner(Aligner):
         super().__init__(robot, neighbor)
         self.config = cfg = config or GraphConfig()
         self.smoother = _new_smoother(cfg.lag)
+        unknown = np.array(
+            [cfg.unknown_prior_sigma_translation] * 2 + [math.radians(cfg.unknown_prior_sigma_heading_deg)]
+        )
+        self._unknown_prior_covariance = np.diag(unknown**2)
         if initial is not None:
             self.transform = initial
-            sigmas = [cfg.prior_sigma_translation] * 2 + [math.radians(cfg.prior_sigma_heading_deg)]
+            self._prior_sigmas = np.array(
+                [cfg.prior_sigma_translation] * 2 + [math.radians(cfg.prior_sigma_heading_deg)]
+            )
         else:
             self.transform = gtsam.Pose2()
-            sigmas = [cfg.unknown_prior_sigma_translation] * 2 + [math.radians(cfg.unknown_prior_sigma_heading_deg)]
-        self._prior_sigmas = np.array(sigmas)
+            self._prior_sigmas = unknown
         self.covariance = np.diag(self._prior_sigmas**2)
         self.stats = GraphStatistics()
         self._t0: float | None = None
@@ -199,15 +204,25 @@ class GraphAligner(Aligner):
         return self.covariance + self.drift_rate() * gaps[:, None, None]
 
     def estimate(self, stamp: float) -> AlignmentEstimate:
+        """The estimate at ``stamp``. Sigma_i^j grows with the drift rate since the newest state.
+
+        Until the estimate is trusted (validated, or uncontested after a relocalisation check, and no
+        relocalisation candidate waiting), the tracker does not use it, and the *reported* covariance adds
+        the unknown-prior covariance (``unknown_prior_sigma_*``): the prior's stated sigma says nothing about
+        how wrong ``initial_alignment`` may be, and the method does not rely on it either. The tracker's
+        covariance stays the smoother's.
+        """
         covariance = self._covariance_at(stamp)
+        trusted = self._candidate is None and (self._is_validated() or self._uncontested())
+        reported = covariance if trusted else covariance + self._unknown_prior_covariance
         if not self.config.feed_covariance:  # graph-nocov: the estimate alone, as if it were exact
-            return AlignmentEstimate(stamp, self.transform, covariance, None)
+            return AlignmentEstimate(stamp, self.transform, reported, None)
         return AlignmentEstimate(
             stamp,
             self.transform,
+            reported,
             covariance,
-            covariance,
-            coupled=self._candidate is None and (self._is_validated() or self._uncontested()),
+            coupled=trusted,
             coupling_sigma=self.config.coupling_sigma,
         )
 
