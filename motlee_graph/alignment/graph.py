@@ -83,6 +83,11 @@ def _new_smoother(lag: float) -> gtsam.IncrementalFixedLagSmoother:
     return gtsam.IncrementalFixedLagSmoother(lag, params)
 
 
+def _pose_sigmas(translation: float, heading_deg: float) -> np.ndarray:
+    """Standard deviations (x [m], y [m], theta [rad]) of a Pose2 from a translation and a heading [deg]."""
+    return np.array([translation] * 2 + [math.radians(heading_deg)])
+
+
 def _unambiguous(d2: np.ndarray, gate: float) -> bool:
     """Exactly one candidate inside the gate."""
     return int(np.count_nonzero(d2 <= gate)) == 1
@@ -123,15 +128,11 @@ class GraphAligner(Aligner):
         super().__init__(robot, neighbor)
         self.config = cfg = config or GraphConfig()
         self.smoother = _new_smoother(cfg.lag)
-        unknown = np.array(
-            [cfg.unknown_prior_sigma_translation] * 2 + [math.radians(cfg.unknown_prior_sigma_heading_deg)]
-        )
+        unknown = _pose_sigmas(cfg.unknown_prior_sigma_translation, cfg.unknown_prior_sigma_heading_deg)
         self._unknown_prior_covariance = np.diag(unknown**2)
         if initial is not None:
             self.transform = initial
-            self._prior_sigmas = np.array(
-                [cfg.prior_sigma_translation] * 2 + [math.radians(cfg.prior_sigma_heading_deg)]
-            )
+            self._prior_sigmas = _pose_sigmas(cfg.prior_sigma_translation, cfg.prior_sigma_heading_deg)
         else:
             self.transform = gtsam.Pose2()
             self._prior_sigmas = unknown
@@ -557,9 +558,7 @@ class GraphAligner(Aligner):
             best.simultaneous,
             current_support,
         )
-        sigmas = np.array(
-            [cfg.relocalization_sigma_translation] * 2 + [math.radians(cfg.relocalization_sigma_heading_deg)]
-        )
+        sigmas = _pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         self._restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = True
         self.stats.relocalizations += 1
