@@ -8,7 +8,7 @@ import gtsam
 import numpy as np
 import pytest
 
-from motlee_graph.alignment.graph import GraphAligner
+from motlee_graph.alignment.graph import GraphAligner, _untaken_detections
 from motlee_graph.config import GraphConfig
 from motlee_graph.geometry import adjoint, nearest_spd
 from motlee_graph.io.messages import Odometry, Pose
@@ -368,3 +368,27 @@ def test_an_untrusted_estimate_reports_the_unknown_prior_covariance():
     estimate = aligner.estimate(1002.1)
     assert estimate.coupled and aligner.stats.relocalizations == 1
     np.testing.assert_array_equal(estimate.covariance, estimate.tracker_covariance)
+
+
+def test_registration_leaves_out_exactly_the_detections_the_tracker_already_paired():
+    rng = np.random.default_rng(3)
+    frames = []
+    for k in range(6):
+        own, theirs = rng.normal(0, 3, (rng.integers(1, 4), 2)), rng.normal(0, 3, (rng.integers(1, 4), 2))
+        covariances = [np.tile(np.eye(2) * (k + 1), (len(points), 1, 1)) for points in (own, theirs)]
+        frames.append((0.1 * k, own, covariances[0], theirs, covariances[1]))
+    # taken: some detections of each side, plus one at a point of another stamp (must not remove anything)
+    taken = [(f[0], *f[1][0]) for f in frames[::2]] + [(frames[1][0], *frames[2][1][-1])]
+    stamps, points, covariances, frame_ids = _untaken_detections(frames, 1, taken)
+    expected = [
+        (f[0], p, c, i)
+        for i, f in enumerate(frames)
+        for p, c in zip(f[1], f[2], strict=True)
+        if (f[0], *p) not in taken
+    ]
+    assert len(points) == len(expected) == sum(len(f[1]) for f in frames) - 3
+    np.testing.assert_array_equal(points, [e[1] for e in expected])
+    np.testing.assert_array_equal(covariances, [e[2] for e in expected])
+    np.testing.assert_array_equal(stamps, [e[0] for e in expected])
+    np.testing.assert_array_equal(frame_ids, [e[3] for e in expected])
+    assert len(_untaken_detections(frames, 3, [])[1]) == sum(len(f[3]) for f in frames)

@@ -8,6 +8,7 @@ import pytest
 
 from motlee_graph.alignment.registration import icp_mutual_correspondences, mutual_pairs, weighted_arun
 from motlee_graph.alignment.relocalization import (
+    ConcurrentWindow,
     candidate_pairs,
     concurrent_support,
     inlier_pairs,
@@ -179,3 +180,35 @@ def test_batch_supports_equal_one_at_a_time():
 
     assert list(batch) == [brute_force(pose) for pose in poses]
     assert batch.max() > 0
+
+
+def _same_pairs(got, expected):
+    for field in ("a", "b", "a_id", "b_id", "stamp_id", "n_a", "n_b"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(expected, field), err_msg=field)
+    assert (got.na, got.nb, got.possible) == (expected.na, expected.nb, expected.possible)
+
+
+def test_the_sliding_window_keeps_the_same_pairs_as_building_them_afresh():
+    """Frames arrive at 10 Hz with 0-4 points a side and expire after 3 s; the pairs are read at random
+    moments (sometimes after several frames, sometimes after more frames than the window holds), and with
+    and without a cut-off stamp."""
+    rng = np.random.default_rng(8)
+    window = ConcurrentWindow(3.0)
+    stamps, frames = [], []
+    reads = 0
+    for k in range(200):
+        stamp = 0.1 * k + (5.0 if k >= 120 else 0.0)  # a 5 s gap empties the window
+        frame = (rng.uniform(-5, 5, (rng.integers(0, 5), 2)), rng.uniform(-5, 5, (rng.integers(0, 5), 2)))
+        window.append(stamp, *frame)
+        stamps.append(stamp)
+        frames.append(frame)
+        if rng.random() < 0.3:
+            kept = [f for t, f in zip(stamps, frames, strict=True) if t >= stamp - 3.0]
+            assert len(window) == len(kept)
+            _same_pairs(window.pairs(), candidate_pairs(kept))
+            after = stamp - rng.uniform(0, 3.5)
+            later = [f for t, f in zip(stamps, frames, strict=True) if t >= stamp - 3.0 and t > after]
+            _same_pairs(window.pairs(after), candidate_pairs(later))
+            assert [len(a) for a, _ in window.frames(after)] == [len(a) for a, _ in later]
+            reads += 1
+    assert reads > 40 and window.pairs().stamps > 20  # the checks above ran on full windows

@@ -34,7 +34,6 @@ import logging
 import math
 import time
 import zlib
-from collections import deque
 from collections.abc import Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -60,8 +59,8 @@ from ..tracking.tracker import DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
 from .registration import icp_mutual_correspondences, mutual_pairs
 from .relocalization import (
+    ConcurrentWindow,
     Hypothesis,
-    candidate_pairs,
     concurrent_support,
     ransac_concurrent,
     refine_on_inliers,
@@ -86,6 +85,22 @@ def _new_smoother(lag: float) -> gtsam.IncrementalFixedLagSmoother:
 def _pose_sigmas(translation: float, heading_deg: float) -> np.ndarray:
     """Standard deviations (x [m], y [m], theta [rad]) of a Pose2 from a translation and a heading [deg]."""
     return np.array([translation] * 2 + [math.radians(heading_deg)])
+
+
+def _untaken_detections(frames: Sequence[tuple], side: int, taken: Sequence[tuple[float, float, float]]):
+    """One robot's detections of buffered ``frames`` (``side`` 1: own, 3: the neighbour's; each frame is
+    ``(stamp, own, own_noise, theirs, their_noise)``) that are not among ``taken`` (stamp, x, y): their
+    stamps, points, covariances and frame indices, in frame order."""
+    counts = [len(frame[side]) for frame in frames]
+    stamps = np.repeat([frame[0] for frame in frames], counts).astype(float)
+    points = np.concatenate([frame[side] for frame in frames]).reshape(-1, 2)
+    covariances = np.concatenate([frame[side + 1] for frame in frames]).reshape(-1, 2, 2)
+    frame_ids = np.repeat(np.arange(len(frames)), counts)
+    if taken:
+        keys = np.column_stack([stamps, points])
+        free = ~(keys[:, None, :] == np.array(taken, dtype=float)[None]).all(axis=2).any(axis=1)
+        return stamps[free], points[free], covariances[free], frame_ids[free]
+    return stamps, points, covariances, frame_ids
 
 
 def _unambiguous(d2: np.ndarray, gate: float) -> bool:
@@ -149,7 +164,7 @@ class GraphAligner(Aligner):
         self._own_landmarks: dict[str, _Observation] = {}
         self._neighbor_landmarks: dict[str, _Observation] = {}
         self._dynamic_seen: dict[str, int] = {}
-        self._concurrent: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._concurrent = ConcurrentWindow(cfg.relocalization_window)
         self._rng = np.random.default_rng(zlib.crc32(f"{robot}->{neighbor}".encode()))
         self._gate = float(chi2.ppf(cfg.consistency_probability, 2))
         self._relocalized_at = 0
@@ -275,9 +290,7 @@ class GraphAligner(Aligner):
                 self._detection_buffer.append((stamp, own, np.array(own_noise), neighbor, np.array(neighbor_noise)))
             if not self.config.relocalization:
                 return
-            self._concurrent.append((stamp, own, neighbor))
-            while self._concurrent and self._concurrent[0][0] < stamp - self.config.relocalization_window:
-                self._concurrent.popleft()
+            self._concurrent.append(stamp, own, neighbor)
 
     def on_maps(self, stamp: float, own: Sequence[LandmarkEntry], share: MapShare) -> None:
         with self._timing():
@@ -380,22 +393,12 @@ class GraphAligner(Aligner):
             return
         if self._candidate is not None:
             return  # contested: gated under an estimate that another alignment may replace
-        taken_own = {(c.stamp, *c.point) for c in associated}
-        taken_theirs = {(c.stamp, *c.neighbor_point) for c in associated}
-        own_rows, their_rows = [], []  # (stamp, point, covariance, frame) of the detections left
-        for frame, (stamp, own, own_noise, theirs, their_noise) in enumerate(frames):
-            own_rows += [
-                (stamp, p, c, frame) for p, c in zip(own, own_noise, strict=True) if (stamp, *p) not in taken_own
-            ]
-            their_rows += [
-                (stamp, p, c, frame)
-                for p, c in zip(theirs, their_noise, strict=True)
-                if (stamp, *p) not in taken_theirs
-            ]
-        if not own_rows or not their_rows:
+        taken_own = [(c.stamp, *c.point) for c in associated]
+        taken_theirs = [(c.stamp, *c.neighbor_point) for c in associated]
+        stamps, a, ca, frame_a = _untaken_detections(frames, 1, taken_own)
+        _, b, cb, frame_b = _untaken_detections(frames, 3, taken_theirs)
+        if not len(a) or not len(b):
             return
-        stamps, a, ca, frame_a = (np.array(column) for column in zip(*own_rows, strict=True))
-        _, b, cb, frame_b = (np.array(column) for column in zip(*their_rows, strict=True))
         rot = rotation(self.transform.theta())
         jac = pose_jacobians(rot, a)
         s_a = rot @ ca @ rot.T + jac @ self._covariances_at(stamps) @ np.swapaxes(jac, 1, 2)
@@ -530,8 +533,8 @@ class GraphAligner(Aligner):
         if k - self._last_check < cfg.relocalization_check_periods:
             return False
         self._last_check = k
-        frames = [(a, b) for _, a, b in self._concurrent]
-        candidates = candidate_pairs(frames)
+        frames = self._concurrent.frames()
+        candidates = self._concurrent.pairs()
         possible = candidates.possible
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
@@ -587,7 +590,7 @@ class GraphAligner(Aligner):
             new_map = len(mutual_pairs(own, theirs, best.transform, cfg.icp_max_distance))
             if new_map < current_map:
                 return
-        self._candidate = (best, self._concurrent[-1][0])  # confirmed on detections after the newest used
+        self._candidate = (best, self._concurrent.newest_stamp)  # confirmed on detections after the newest used
 
     def _confirm_candidate(self, current_support: int, frames, candidates) -> Hypothesis | None:
         """The pending candidate, refined on the whole window, if the concurrent detections that arrived
@@ -599,8 +602,8 @@ class GraphAligner(Aligner):
         candidate, since = self._candidate
         self._candidate = None
         threshold = cfg.relocalization_threshold
-        fresh = [(a, b) for stamp, a, b in self._concurrent if stamp > since + 1e-9]
-        fresh_pairs = candidate_pairs(fresh)
+        fresh = self._concurrent.frames(after=since + 1e-9)
+        fresh_pairs = self._concurrent.pairs(after=since + 1e-9)
         fresh_support = concurrent_support(fresh, candidate.transform, threshold, fresh_pairs).support
         fresh_current = concurrent_support(fresh, self.transform, threshold, fresh_pairs).support
         if fresh_support < cfg.relocalization_confirm_support or fresh_support < (

@@ -15,6 +15,7 @@ same object. This module finds the T that makes the most such pairs agree, by RA
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -25,6 +26,7 @@ from ..geometry import transform_points
 from .registration import weighted_arun
 
 __all__ = [
+    "ConcurrentWindow",
     "Hypothesis",
     "candidate_pairs",
     "concurrent_support",
@@ -57,17 +59,20 @@ _RESIDUALS_PER_CHUNK = 200_000
 
 
 class _Candidates:
-    """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points and stamps."""
+    """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points and stamps.
+
+    Pairs are in stamp order and, within a stamp, a-major: point i of A_t pairs with all of B_t. Point ids
+    index the stamps' points stacked in stamp order (``na`` of A, ``nb`` of B)."""
 
     def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]]):
         frames = [
             (np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)) for a, b in frames
         ]
-        n_a = np.array([len(a) for a, _ in frames], dtype=int)
-        n_b = np.array([len(b) for _, b in frames], dtype=int)
+        self.n_a = np.array([len(a) for a, _ in frames], dtype=int)
+        self.n_b = np.array([len(b) for _, b in frames], dtype=int)
         points_a = np.concatenate([a for a, _ in frames]) if frames else np.zeros((0, 2))
         points_b = np.concatenate([b for _, b in frames]) if frames else np.zeros((0, 2))
-        # every (a, b) of one stamp, stamp by stamp, a-major: point i of A_t pairs with all of B_t
+        n_a, n_b = self.n_a, self.n_b
         stamp_of_a = np.repeat(np.arange(len(frames)), n_a)
         self.a_id = np.repeat(np.arange(len(points_a)), n_b[stamp_of_a])
         first_b = np.cumsum(n_b) - n_b
@@ -76,8 +81,45 @@ class _Candidates:
         self.stamp_id = stamp_of_a[self.a_id]
         self.a, self.b = points_a[self.a_id], points_b[self.b_id]
         self.na, self.nb = len(points_a), len(points_b)
-        self.possible = int(np.minimum(n_a, n_b).sum())
+
+    @property
+    def stamps(self) -> int:
+        return len(self.n_a)
+
+    @property
+    def possible(self) -> int:
         """The most pairs any transform could explain: sum over stamps of min(|A_t|, |B_t|)."""
+        return int(np.minimum(self.n_a, self.n_b).sum())
+
+    def without_first(self, count: int) -> _Candidates:
+        """The pairs of every stamp but the first ``count`` (the arrays are views or shifted copies)."""
+        count = min(count, self.stamps)
+        if count == 0:
+            return self
+        dropped_a, dropped_b = int(self.n_a[:count].sum()), int(self.n_b[:count].sum())
+        start = int(np.searchsorted(self.stamp_id, count))
+        kept = object.__new__(_Candidates)
+        kept.n_a, kept.n_b = self.n_a[count:], self.n_b[count:]
+        kept.a_id, kept.b_id = self.a_id[start:] - dropped_a, self.b_id[start:] - dropped_b
+        kept.stamp_id = self.stamp_id[start:] - count
+        kept.a, kept.b = self.a[start:], self.b[start:]
+        kept.na, kept.nb = self.na - dropped_a, self.nb - dropped_b
+        return kept
+
+    def followed_by(self, later: _Candidates) -> _Candidates:
+        """The pairs of these stamps and then of ``later``'s, as if built from both frame lists at once."""
+        if later.stamps == 0:
+            return self
+        if self.stamps == 0:
+            return later
+        joined = object.__new__(_Candidates)
+        joined.n_a, joined.n_b = np.concatenate([self.n_a, later.n_a]), np.concatenate([self.n_b, later.n_b])
+        joined.a_id = np.concatenate([self.a_id, later.a_id + self.na])
+        joined.b_id = np.concatenate([self.b_id, later.b_id + self.nb])
+        joined.stamp_id = np.concatenate([self.stamp_id, later.stamp_id + self.stamps])
+        joined.a, joined.b = np.concatenate([self.a, later.a]), np.concatenate([self.b, later.b])
+        joined.na, joined.nb = self.na + later.na, self.nb + later.nb
+        return joined
 
     def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
         """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
@@ -135,6 +177,48 @@ def concurrent_support(
 def candidate_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
     """Every concurrent pair of ``frames``, for :func:`ransac_concurrent` and quick support counts."""
     return _Candidates(frames)
+
+
+class ConcurrentWindow:
+    """The concurrent detections (A_t, B_t) of the last ``span`` seconds, with their candidate pairs kept up to
+    date as frames arrive and expire: each check builds pairs only for the frames that arrived since the
+    last one, instead of for the whole window."""
+
+    def __init__(self, span: float):
+        self.span = span
+        self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._pairs = _Candidates([])
+        self._expired = 0  # frames dropped from the front since ``_pairs`` was brought up to date
+        self._arrived: list[tuple[np.ndarray, np.ndarray]] = []  # frames added since then
+
+    def __len__(self) -> int:
+        return len(self._frames)
+
+    def append(self, stamp: float, a: np.ndarray, b: np.ndarray) -> None:
+        """Add the detections of ``stamp`` (not before the newest) and expire those older than ``span``."""
+        self._frames.append((stamp, a, b))
+        self._arrived.append((a, b))
+        while self._frames[0][0] < stamp - self.span:
+            self._frames.popleft()
+            self._expired += 1
+
+    @property
+    def newest_stamp(self) -> float:
+        return self._frames[-1][0]
+
+    def frames(self, after: float = -np.inf) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The window's (A_t, B_t) with ``t > after``, oldest first."""
+        return [(a, b) for stamp, a, b in self._frames if stamp > after]
+
+    def pairs(self, after: float = -np.inf) -> _Candidates:
+        """:func:`candidate_pairs` of :meth:`frames` (``after``)."""
+        if self._expired or self._arrived:
+            built = self._pairs.stamps
+            unbuilt = self._arrived[max(0, self._expired - built) :]
+            self._pairs = self._pairs.without_first(self._expired).followed_by(_Candidates(unbuilt))
+            self._expired, self._arrived = 0, []
+        older = sum(1 for stamp, _, _ in self._frames if stamp <= after)
+        return self._pairs.without_first(older)
 
 
 def ransac_concurrent(
