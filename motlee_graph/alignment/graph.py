@@ -533,7 +533,6 @@ class GraphAligner(Aligner):
         if k - self._last_check < cfg.relocalization_check_periods:
             return False
         self._last_check = k
-        frames = self._concurrent.frames()
         candidates = self._concurrent.pairs()
         possible = candidates.possible
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
@@ -544,6 +543,7 @@ class GraphAligner(Aligner):
         if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
+        frames = self._concurrent.frames()
         best = self._confirm_candidate(current_support, frames, candidates)
         if best is None:
             self._propose_candidate(k, t_k, frames, candidates, current_support)

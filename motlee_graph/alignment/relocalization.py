@@ -141,8 +141,13 @@ class _Candidates:
 
     def support(self, transform: gtsam.Pose2, threshold: float) -> int:
         """Pairs agreeing within ``threshold``, each point counted once (min over the two sides)."""
-        rotation = np.array(transform.rotation().matrix())[None]
-        return int(self.supports(rotation, np.array([[transform.x(), transform.y()]]), threshold)[0])
+        if not len(self.a):
+            return 0
+        offset = transform_points(transform, self.a) - self.b
+        close = np.einsum("ni,ni->n", offset, offset) <= threshold**2
+        used_a = np.count_nonzero(np.bincount(self.a_id[close], minlength=self.na))
+        used_b = np.count_nonzero(np.bincount(self.b_id[close], minlength=self.nb))
+        return int(min(used_a, used_b))
 
     def supports(self, rotations: np.ndarray, translations: np.ndarray, threshold: float) -> np.ndarray:
         """:meth:`support` of many transforms ``R_h a + t_h`` at once, for (H, 2, 2) rotations and (H, 2)
