@@ -9,8 +9,9 @@ pair:
 * all the aligner's work per period: that plus turning every frame's correspondences and every map share,
   with its ICP, into factors (reported, no target).
 
-Each log is replayed ``--repeats`` times (3 by default) and every figure is the median over the repeats:
-timings on a shared 2-core machine vary by about 20 % from run to run. Also reports the replay's wall time
+Each log is replayed ``--repeats`` times (5 by default) and every figure is the median over the repeats:
+timings on a shared 2-core machine vary by about 20 % from run to run, so the slowest pair's range over the
+repeats is printed too. Also reports the replay's wall time
 against the log's duration (real-time factor; all robots in one process). open3d is imported before any
 replay: the library imports it lazily, on the first ICP, and that one-off import (about 0.5 s) would otherwise
 be charged to whichever pair runs ICP first.
@@ -54,13 +55,15 @@ def measure(log: Path) -> dict:
 def summarize(log: Path, runs: list[dict]) -> dict:
     """Medians over the repeats, per pair first, then the mean and the slowest pair."""
     pairs = sorted(runs[0]["update"])
-    update = np.array([np.median([run["update"][pair] for run in runs]) for pair in pairs])
+    per_run = np.array([[run["update"][pair] for run in runs] for pair in pairs])  # (pairs, repeats)
+    update = np.median(per_run, axis=1)
     work = np.array([np.median([run["work"][pair] for run in runs]) for pair in pairs])
     return {
         "log": log.name,
         "pairs": len(pairs),
         "update_ms": float(update.mean()),
         "update_max_ms": float(update.max()),
+        "update_max_range_ms": (float(per_run[update.argmax()].min()), float(per_run[update.argmax()].max())),
         "work_ms": float(work.mean()),
         "work_max_ms": float(work.max()),
         "wall": float(np.median([run["wall"] for run in runs])),
@@ -71,7 +74,7 @@ def summarize(log: Path, runs: list[dict]) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("logs", nargs="*", type=Path)
-    parser.add_argument("--repeats", type=int, default=3, help="replays per log; medians are reported")
+    parser.add_argument("--repeats", type=int, default=5, help="replays per log; medians are reported")
     args = parser.parse_args(argv)
     if args.repeats < 1:
         parser.error(f"--repeats must be >= 1, got {args.repeats}")
@@ -81,16 +84,17 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"log file not found: {', '.join(missing)}")
     print(f"Medians over {args.repeats} replays per log; times per neighbour pair per period.\n")
     print(
-        "| log | pairs | smoother update, mean [ms] | ... slowest pair [ms] | all aligner work, mean [ms] "
-        "| ... slowest pair [ms] | replay wall [s] | log [s] | real time |"
+        "| log | pairs | smoother update, mean [ms] | ... slowest pair [ms] | ... its range over the replays [ms] "
+        "| all aligner work, mean [ms] | ... slowest pair [ms] | replay wall [s] | log [s] | real time |"
     )
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     failed = False
     for log in logs:
         m = summarize(log, [measure(log) for _ in range(args.repeats)])
         failed |= m["update_max_ms"] > TARGET_MS
         print(
-            f"| {m['log']} | {m['pairs']} | {m['update_ms']:.2f} | {m['update_max_ms']:.2f} | {m['work_ms']:.2f} "
+            f"| {m['log']} | {m['pairs']} | {m['update_ms']:.2f} | {m['update_max_ms']:.2f} "
+            f"| {m['update_max_range_ms'][0]:.2f}-{m['update_max_range_ms'][1]:.2f} | {m['work_ms']:.2f} "
             f"| {m['work_max_ms']:.2f} | {m['wall']:.1f} | {m['duration']:.0f} | {m['duration'] / m['wall']:.1f}x |",
             flush=True,
         )

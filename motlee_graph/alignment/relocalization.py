@@ -222,8 +222,9 @@ class ConcurrentWindow:
             unbuilt = self._arrived[max(0, self._expired - built) :]
             self._pairs = self._pairs.without_first(self._expired).followed_by(_Candidates(unbuilt))
             self._expired, self._arrived = 0, []
-        older = sum(1 for stamp, _, _ in self._frames if stamp <= after)
-        return self._pairs.without_first(older)
+        if after == -np.inf:
+            return self._pairs
+        return self._pairs.without_first(sum(1 for stamp, _, _ in self._frames if stamp <= after))
 
 
 def ransac_concurrent(
