@@ -52,39 +52,55 @@ class Hypothesis:
 def inlier_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float):
     """Mutual nearest-neighbour pairs within ``threshold`` at every stamp: (A points, B points) stacked, and
     the number of stamps with at least two such pairs."""
-    return _Candidates(frames).inliers(transform, threshold)
+    return _Candidates.from_frames(frames).inliers(transform, threshold)
 
 
 _RESIDUALS_PER_CHUNK = 200_000
 
 
+@dataclass(frozen=True)
 class _Candidates:
     """Every concurrent pair (a, b) of every stamp, flattened, with the ids of their points and stamps.
 
     Pairs are in stamp order and, within a stamp, a-major: point i of A_t pairs with all of B_t. Point ids
-    index the stamps' points stacked in stamp order (``na`` of A, ``nb`` of B)."""
+    index the stamps' points stacked in stamp order; ``n_a`` and ``n_b`` count each stamp's points."""
 
-    def __init__(self, frames: Sequence[tuple[np.ndarray, np.ndarray]]):
+    n_a: np.ndarray
+    n_b: np.ndarray
+    a_id: np.ndarray
+    b_id: np.ndarray
+    stamp_id: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+
+    @classmethod
+    def from_frames(cls, frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
         frames = [
             (np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)) for a, b in frames
         ]
-        self.n_a = np.array([len(a) for a, _ in frames], dtype=int)
-        self.n_b = np.array([len(b) for _, b in frames], dtype=int)
+        n_a = np.array([len(a) for a, _ in frames], dtype=int)
+        n_b = np.array([len(b) for _, b in frames], dtype=int)
         points_a = np.concatenate([a for a, _ in frames]) if frames else np.zeros((0, 2))
         points_b = np.concatenate([b for _, b in frames]) if frames else np.zeros((0, 2))
-        n_a, n_b = self.n_a, self.n_b
         stamp_of_a = np.repeat(np.arange(len(frames)), n_a)
-        self.a_id = np.repeat(np.arange(len(points_a)), n_b[stamp_of_a])
+        a_id = np.repeat(np.arange(len(points_a)), n_b[stamp_of_a])
         first_b = np.cumsum(n_b) - n_b
         first_pair = np.cumsum(n_b[stamp_of_a]) - n_b[stamp_of_a]
-        self.b_id = first_b[stamp_of_a][self.a_id] + np.arange(len(self.a_id)) - first_pair[self.a_id]
-        self.stamp_id = stamp_of_a[self.a_id]
-        self.a, self.b = points_a[self.a_id], points_b[self.b_id]
-        self.na, self.nb = len(points_a), len(points_b)
+        b_id = first_b[stamp_of_a][a_id] + np.arange(len(a_id)) - first_pair[a_id]
+        return cls(n_a, n_b, a_id, b_id, stamp_of_a[a_id], points_a[a_id], points_b[b_id])
 
     @property
     def stamps(self) -> int:
         return len(self.n_a)
+
+    @property
+    def na(self) -> int:
+        """Points of A over all stamps."""
+        return int(self.n_a.sum())
+
+    @property
+    def nb(self) -> int:
+        return int(self.n_b.sum())
 
     @property
     def possible(self) -> int:
@@ -98,13 +114,15 @@ class _Candidates:
             return self
         dropped_a, dropped_b = int(self.n_a[:count].sum()), int(self.n_b[:count].sum())
         start = int(np.searchsorted(self.stamp_id, count))
-        kept = object.__new__(_Candidates)
-        kept.n_a, kept.n_b = self.n_a[count:], self.n_b[count:]
-        kept.a_id, kept.b_id = self.a_id[start:] - dropped_a, self.b_id[start:] - dropped_b
-        kept.stamp_id = self.stamp_id[start:] - count
-        kept.a, kept.b = self.a[start:], self.b[start:]
-        kept.na, kept.nb = self.na - dropped_a, self.nb - dropped_b
-        return kept
+        return _Candidates(
+            self.n_a[count:],
+            self.n_b[count:],
+            self.a_id[start:] - dropped_a,
+            self.b_id[start:] - dropped_b,
+            self.stamp_id[start:] - count,
+            self.a[start:],
+            self.b[start:],
+        )
 
     def followed_by(self, later: _Candidates) -> _Candidates:
         """The pairs of these stamps and then of ``later``'s, as if built from both frame lists at once."""
@@ -112,14 +130,15 @@ class _Candidates:
             return self
         if self.stamps == 0:
             return later
-        joined = object.__new__(_Candidates)
-        joined.n_a, joined.n_b = np.concatenate([self.n_a, later.n_a]), np.concatenate([self.n_b, later.n_b])
-        joined.a_id = np.concatenate([self.a_id, later.a_id + self.na])
-        joined.b_id = np.concatenate([self.b_id, later.b_id + self.nb])
-        joined.stamp_id = np.concatenate([self.stamp_id, later.stamp_id + self.stamps])
-        joined.a, joined.b = np.concatenate([self.a, later.a]), np.concatenate([self.b, later.b])
-        joined.na, joined.nb = self.na + later.na, self.nb + later.nb
-        return joined
+        return _Candidates(
+            np.concatenate([self.n_a, later.n_a]),
+            np.concatenate([self.n_b, later.n_b]),
+            np.concatenate([self.a_id, later.a_id + self.na]),
+            np.concatenate([self.b_id, later.b_id + self.nb]),
+            np.concatenate([self.stamp_id, later.stamp_id + self.stamps]),
+            np.concatenate([self.a, later.a]),
+            np.concatenate([self.b, later.b]),
+        )
 
     def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
         """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
@@ -154,13 +173,14 @@ class _Candidates:
         translations; hypotheses are taken in chunks so the (H, N) residuals stay small."""
         supports = np.zeros(len(rotations), dtype=np.int64)
         chunk = max(1, _RESIDUALS_PER_CHUNK // max(len(self.a), 1))
+        na, nb = self.na, self.nb
         for start in range(0, len(rotations), chunk):
             rot, shift = rotations[start : start + chunk], translations[start : start + chunk]
             moved = np.einsum("hij,nj->hni", rot, self.a) + shift[:, None, :]
             offset = moved - self.b[None]
             hyp, pair = np.nonzero(np.einsum("hni,hni->hn", offset, offset) <= threshold**2)
-            used_a = np.bincount(np.unique(hyp * self.na + self.a_id[pair]) // self.na, minlength=len(rot))
-            used_b = np.bincount(np.unique(hyp * self.nb + self.b_id[pair]) // self.nb, minlength=len(rot))
+            used_a = np.bincount(np.unique(hyp * na + self.a_id[pair]) // na, minlength=len(rot))
+            used_b = np.bincount(np.unique(hyp * nb + self.b_id[pair]) // nb, minlength=len(rot))
             supports[start : start + chunk] = np.minimum(used_a, used_b)
         return supports
 
@@ -173,7 +193,7 @@ def concurrent_support(
 ) -> Hypothesis:
     """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays);
     ``candidates``, if given, must be :func:`candidate_pairs` of the same frames (it saves building them)."""
-    candidates = candidates if candidates is not None else _Candidates(frames)
+    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
     a, b, simultaneous = candidates.inliers(transform, threshold)
     rms = float(np.sqrt(np.mean(np.sum((transform_points(transform, a) - b) ** 2, axis=1)))) if len(a) else np.inf
     return Hypothesis(transform, len(a), rms, simultaneous)
@@ -181,7 +201,7 @@ def concurrent_support(
 
 def candidate_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
     """Every concurrent pair of ``frames``, for :func:`ransac_concurrent` and quick support counts."""
-    return _Candidates(frames)
+    return _Candidates.from_frames(frames)
 
 
 class ConcurrentWindow:
@@ -192,7 +212,7 @@ class ConcurrentWindow:
     def __init__(self, span: float):
         self.span = span
         self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
-        self._pairs = _Candidates([])
+        self._pairs = _Candidates.from_frames([])
         self._expired = 0  # frames dropped from the front since ``_pairs`` was brought up to date
         self._arrived: list[tuple[np.ndarray, np.ndarray]] = []  # frames added since then
 
@@ -220,7 +240,7 @@ class ConcurrentWindow:
         if self._expired or self._arrived:
             built = self._pairs.stamps
             unbuilt = self._arrived[max(0, self._expired - built) :]
-            self._pairs = self._pairs.without_first(self._expired).followed_by(_Candidates(unbuilt))
+            self._pairs = self._pairs.without_first(self._expired).followed_by(_Candidates.from_frames(unbuilt))
             self._expired, self._arrived = 0, []
         if after == -np.inf:
             return self._pairs
@@ -235,7 +255,7 @@ def ransac_concurrent(
     candidates: _Candidates | None = None,
 ) -> Hypothesis | None:
     """The best-supported T over ``frames``, refined on its inliers; None without two candidate pairs."""
-    candidates = candidates if candidates is not None else _Candidates(frames)
+    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
     if len(candidates.a) < 2:
         return None
     first = rng.integers(0, len(candidates.a), size=iterations)
@@ -269,7 +289,7 @@ def refine_on_inliers(
     """The least-squares (Arun) fit to ``transform``'s inlier pairs if it explains at least as many pairs,
     else ``transform`` itself, with its support over ``frames`` (``candidates`` as in
     :func:`concurrent_support`)."""
-    candidates = candidates if candidates is not None else _Candidates(frames)
+    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
     a, b, _ = candidates.inliers(transform, threshold)
     if len(a) >= 2:
         refined = concurrent_support(frames, weighted_arun(a, b), threshold, candidates)
