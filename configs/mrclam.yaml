@@ -13,3 +13,4 @@ alignment:
     prior_sigma_translation: 0.05   # exact initial alignment (ground truth at the window start)
     prior_sigma_heading_deg: 1.0
     coupling_sigma: 0.5   # alignment errors here are large (wrong landmark pairs): couple only where certain
+    consistency_probability: 0.95   # without barcodes some landmark and sighting pairs are wrong: gate them at 95 %
