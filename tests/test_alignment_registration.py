@@ -209,6 +209,6 @@ def test_the_sliding_window_keeps_the_same_pairs_as_building_them_afresh():
             after = stamp - rng.uniform(0, 3.5)
             later = [f for t, f in zip(stamps, frames, strict=True) if t >= stamp - 3.0 and t > after]
             _same_pairs(window.pairs(after), candidate_pairs(later))
-            assert [len(a) for a, _ in window.frames(after)] == [len(a) for a, _ in later]
+            assert list(window.pairs(after).n_a) == [len(a) for a, _ in later]
             reads += 1
     assert reads > 40 and window.pairs().stamps > 20  # the checks above ran on full windows

@@ -543,10 +543,9 @@ class GraphAligner(Aligner):
         if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
-        frames = self._concurrent.frames()
-        best = self._confirm_candidate(current_support, frames, candidates)
+        best = self._confirm_candidate(current_support, candidates)
         if best is None:
-            self._propose_candidate(k, t_k, frames, candidates, current_support)
+            self._propose_candidate(k, t_k, candidates, current_support)
             if cfg.relocalization_confirm_support or self._candidate is None:
                 return False
             best, _ = self._candidate  # adopted without waiting for new data
@@ -567,16 +566,14 @@ class GraphAligner(Aligner):
         self.stats.relocalizations += 1
         return True
 
-    def _propose_candidate(self, k: int, t_k: float, frames, candidates, current_support: int) -> None:
+    def _propose_candidate(self, k: int, t_k: float, candidates, current_support: int) -> None:
         """Search (RANSAC) for an alignment that explains the window's concurrent detections far better than
         the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
         cfg = self.config
         if k - self._last_search < cfg.relocalization_search_periods:
             return
         self._last_search = k
-        best = ransac_concurrent(
-            frames, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng, candidates
-        )
+        best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
         if (
             best is None
             or best.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support)
@@ -592,7 +589,7 @@ class GraphAligner(Aligner):
                 return
         self._candidate = (best, self._concurrent.newest_stamp)  # confirmed on detections after the newest used
 
-    def _confirm_candidate(self, current_support: int, frames, candidates) -> Hypothesis | None:
+    def _confirm_candidate(self, current_support: int, candidates) -> Hypothesis | None:
         """The pending candidate, refined on the whole window, if the concurrent detections that arrived
         after it was found support it too (RANSAC picks the best of many hypotheses, so the data it chose
         from flatter a coincidental fit; data it has not seen do not); else None, and it is dropped."""
@@ -602,10 +599,9 @@ class GraphAligner(Aligner):
         candidate, since = self._candidate
         self._candidate = None
         threshold = cfg.relocalization_threshold
-        fresh = self._concurrent.frames(after=since + 1e-9)
-        fresh_pairs = self._concurrent.pairs(after=since + 1e-9)
-        fresh_support = concurrent_support(fresh, candidate.transform, threshold, fresh_pairs).support
-        fresh_current = concurrent_support(fresh, self.transform, threshold, fresh_pairs).support
+        fresh = self._concurrent.pairs(after=since + 1e-9)
+        fresh_support = concurrent_support(fresh, candidate.transform, threshold).support
+        fresh_current = concurrent_support(fresh, self.transform, threshold).support
         if fresh_support < cfg.relocalization_confirm_support or fresh_support < (
             cfg.relocalization_ratio * fresh_current
         ):
@@ -618,10 +614,10 @@ class GraphAligner(Aligner):
                 fresh_current,
             )
             return None
-        whole = concurrent_support(frames, candidate.transform, threshold, candidates)
+        whole = concurrent_support(candidates, candidate.transform, threshold)
         if whole.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support):
             return None
-        return refine_on_inliers(frames, candidate.transform, threshold, candidates)
+        return refine_on_inliers(candidates, candidate.transform, threshold)
 
     def _restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of

@@ -36,6 +36,10 @@ __all__ = [
 ]
 
 
+Frames = Sequence[tuple[np.ndarray, np.ndarray]]
+"""Concurrent detections stamp by stamp: (A_t, B_t) as (n, 2) and (m, 2) arrays."""
+
+
 @dataclass(frozen=True)
 class Hypothesis:
     """A candidate T_i^j with its support (number of agreeing concurrent pairs), their RMS residual [m], and
@@ -49,7 +53,7 @@ class Hypothesis:
     simultaneous: int = 0
 
 
-def inlier_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]], transform: gtsam.Pose2, threshold: float):
+def inlier_pairs(frames: Frames, transform: gtsam.Pose2, threshold: float):
     """Mutual nearest-neighbour pairs within ``threshold`` at every stamp: (A points, B points) stacked, and
     the number of stamps with at least two such pairs."""
     return _Candidates.from_frames(frames).inliers(transform, threshold)
@@ -74,7 +78,7 @@ class _Candidates:
     b: np.ndarray
 
     @classmethod
-    def from_frames(cls, frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
+    def from_frames(cls, frames: Frames) -> _Candidates:
         frames = [
             (np.asarray(a, dtype=float).reshape(-1, 2), np.asarray(b, dtype=float).reshape(-1, 2)) for a, b in frames
         ]
@@ -185,23 +189,22 @@ class _Candidates:
         return supports
 
 
-def concurrent_support(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]],
-    transform: gtsam.Pose2,
-    threshold: float,
-    candidates: _Candidates | None = None,
-) -> Hypothesis:
-    """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays);
-    ``candidates``, if given, must be :func:`candidate_pairs` of the same frames (it saves building them)."""
-    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
+def concurrent_support(frames: Frames | _Candidates, transform: gtsam.Pose2, threshold: float) -> Hypothesis:
+    """The support of ``transform`` over ``frames`` (each a pair (A_t, B_t) of (n, 2) and (m, 2) arrays, or
+    their :func:`candidate_pairs`, which saves building them)."""
+    candidates = _pairs_of(frames)
     a, b, simultaneous = candidates.inliers(transform, threshold)
     rms = float(np.sqrt(np.mean(np.sum((transform_points(transform, a) - b) ** 2, axis=1)))) if len(a) else np.inf
     return Hypothesis(transform, len(a), rms, simultaneous)
 
 
-def candidate_pairs(frames: Sequence[tuple[np.ndarray, np.ndarray]]) -> _Candidates:
+def candidate_pairs(frames: Frames) -> _Candidates:
     """Every concurrent pair of ``frames``, for :func:`ransac_concurrent` and quick support counts."""
     return _Candidates.from_frames(frames)
+
+
+def _pairs_of(frames: Frames | _Candidates) -> _Candidates:
+    return frames if isinstance(frames, _Candidates) else _Candidates.from_frames(frames)
 
 
 class ConcurrentWindow:
@@ -231,12 +234,8 @@ class ConcurrentWindow:
     def newest_stamp(self) -> float:
         return self._frames[-1][0]
 
-    def frames(self, after: float = -np.inf) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The window's (A_t, B_t) with ``t > after``, oldest first."""
-        return [(a, b) for stamp, a, b in self._frames if stamp > after]
-
     def pairs(self, after: float = -np.inf) -> _Candidates:
-        """:func:`candidate_pairs` of :meth:`frames` (``after``)."""
+        """:func:`candidate_pairs` of the window's frames with stamps after ``after``."""
         if self._expired or self._arrived:
             built = self._pairs.stamps
             unbuilt = self._arrived[max(0, self._expired - built) :]
@@ -248,14 +247,11 @@ class ConcurrentWindow:
 
 
 def ransac_concurrent(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]],
-    threshold: float,
-    iterations: int,
-    rng: np.random.Generator,
-    candidates: _Candidates | None = None,
+    frames: Frames | _Candidates, threshold: float, iterations: int, rng: np.random.Generator
 ) -> Hypothesis | None:
-    """The best-supported T over ``frames``, refined on its inliers; None without two candidate pairs."""
-    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
+    """The best-supported T over ``frames`` (as in :func:`concurrent_support`), refined on its inliers; None
+    without two candidate pairs."""
+    candidates = _pairs_of(frames)
     if len(candidates.a) < 2:
         return None
     first = rng.integers(0, len(candidates.a), size=iterations)
@@ -277,22 +273,16 @@ def ransac_concurrent(
     best = int(np.argmax(candidates.supports(rotations, translations, threshold)))  # the first of the best
     i, j = first[best], second[best]
     transform = weighted_arun(candidates.a[[i, j]], candidates.b[[i, j]])
-    return refine_on_inliers(frames, transform, threshold, candidates)
+    return refine_on_inliers(candidates, transform, threshold)
 
 
-def refine_on_inliers(
-    frames: Sequence[tuple[np.ndarray, np.ndarray]],
-    transform: gtsam.Pose2,
-    threshold: float,
-    candidates: _Candidates | None = None,
-) -> Hypothesis:
+def refine_on_inliers(frames: Frames | _Candidates, transform: gtsam.Pose2, threshold: float) -> Hypothesis:
     """The least-squares (Arun) fit to ``transform``'s inlier pairs if it explains at least as many pairs,
-    else ``transform`` itself, with its support over ``frames`` (``candidates`` as in
-    :func:`concurrent_support`)."""
-    candidates = candidates if candidates is not None else _Candidates.from_frames(frames)
+    else ``transform`` itself, with its support over ``frames`` (as in :func:`concurrent_support`)."""
+    candidates = _pairs_of(frames)
     a, b, _ = candidates.inliers(transform, threshold)
     if len(a) >= 2:
-        refined = concurrent_support(frames, weighted_arun(a, b), threshold, candidates)
+        refined = concurrent_support(candidates, weighted_arun(a, b), threshold)
         if refined.support >= len(a):
             return refined
-    return concurrent_support(frames, transform, threshold, candidates)
+    return concurrent_support(candidates, transform, threshold)
