@@ -392,3 +392,34 @@ def test_registration_leaves_out_exactly_the_detections_the_tracker_already_pair
     np.testing.assert_array_equal(stamps, [e[0] for e in expected])
     np.testing.assert_array_equal(frame_ids, [e[3] for e in expected])
     assert len(_untaken_detections(frames, 3, [])[1]) == sum(len(f[3]) for f in frames)
+
+
+def test_registration_leaves_out_neighbour_detections_the_tracker_fused_into_another_track():
+    """Robot i sees person A, j sees person B 0.6 m from where A would appear in j's frame (inside the gate,
+    and each the other's only candidate). Geometry alone pairs them. When the tracker has fused j's detection
+    into a track of its own (it decided the detection is B, not A), registration must not pair it; the
+    association-free relocalisation window still receives it."""
+    truth = gtsam.Pose2(2.0, -1.0, 0.5)
+    noise = np.eye(2) * 0.05**2
+    counts = {}
+    for fused in (None, np.array([True])):
+        aligner = GraphAligner("i", "j", truth, GraphConfig(use_static=False))
+        for k in range(11):
+            stamp = 1000.0 + 0.1 * k
+            a = np.array([[3.0, 0.1 * k]])
+            b = truth.transformFrom(a[0])[None] + [0.6, 0.0]
+            aligner.on_detections(stamp, a, b, own_noise=noise[None], neighbor_noise=noise[None], neighbor_fused=fused)
+            aligner.on_frame(stamp, Odometry("i", stamp, Pose(0, 0, 0), np.eye(3) * 1e-6), [])
+        counts[fused is None] = aligner.stats.registered_factors
+        assert aligner._concurrent.pairs().possible == 11
+    assert counts[True] == 11  # unfused: every frame's pair is registered (the wrong pairing this prevents)
+    assert counts[False] == 0
+
+
+def test_a_fused_mask_that_does_not_match_the_detections_is_rejected():
+    aligner = GraphAligner("i", "j", gtsam.Pose2(), GraphConfig())
+    noise = np.tile(np.eye(2) * 0.01, (2, 1, 1))
+    with pytest.raises(ValueError, match=r"i->j at 5.0: neighbor_fused has shape \(1,\), expected \(2,\)"):
+        aligner.on_detections(
+            5.0, np.zeros((2, 2)), np.ones((2, 2)), own_noise=noise, neighbor_noise=noise, neighbor_fused=[True]
+        )

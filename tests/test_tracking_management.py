@@ -396,3 +396,23 @@ def test_object_reported_by_two_neighbours_under_different_ids_is_adopted_once()
     charlie = team[2]
     assert charlie.bank.ids == ["alpha.0"]
     assert charlie.mappings == {("alpha", "alpha.0"): "alpha.0", ("bravo", "bravo.0"): "alpha.0"}
+
+
+def test_the_tracker_marks_which_neighbour_detections_it_fused():
+    """Alpha sees A, bravo sees B 3 m away. Once alpha has adopted bravo's track of B, bravo's detection is
+    marked fused (alpha has decided it is B, not A); while bravo's row is not coupled, nothing of it is."""
+    cfg = config(confirm_hits=1)
+    team = [KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)]
+    for k in range(3):
+        team_frame(team, k, {"alpha": [[2.0, 1.0 + 0.1 * k]], "bravo": [[2.0, 4.0 + 0.1 * k]]})
+    alpha, bravo = team
+    assert sorted(alpha.bank.ids) == ["alpha.0", "bravo.0"]
+    np.testing.assert_array_equal(alpha.neighbor_detection_fused["bravo"], [True])
+    assert len(alpha.neighbor_detections["bravo"]) == 1
+    # one frame in which bravo does not couple its row: the detection still arrives, unfused
+    alpha.begin_frame(3 * DT, IDENTITY, ZERO3, [det([2.0, 1.3])])
+    bravo.begin_frame(3 * DT, IDENTITY, ZERO3, [det([2.0, 4.3])])
+    to_alpha = bravo.exchange_for("alpha", IDENTITY, ZERO3, coupled=False)
+    alpha.fuse([to_alpha])
+    np.testing.assert_allclose(alpha.neighbor_detections["bravo"], [[2.0, 4.3]])
+    np.testing.assert_array_equal(alpha.neighbor_detection_fused["bravo"], [False])

@@ -73,10 +73,13 @@ class Aligner(ABC):
         neighbor_noise: np.ndarray | None = None,
         own_pose: Pose | None = None,
         neighbor_pose: Pose | None = None,
+        neighbor_fused: np.ndarray | None = None,
     ) -> None:
         """Called once per frame with all of this robot's detections (own local frame, (n, 2)) and the
         neighbour's detections it shared this frame (its local frame, (m, 2)), whatever their tracks, with
-        their sensor-noise covariances, and both robots' odometry poses ``T_local_body`` at this frame."""
+        their sensor-noise covariances, and both robots' odometry poses ``T_local_body`` at this frame.
+        ``neighbor_fused`` (bool, (m,)) marks the neighbour's detections that this robot's tracker fused into
+        one of its tracks this frame."""
 
     def take_updated(self) -> bool:
         """Whether the estimate changed since the last call (the node then writes an alignment message)."""

@@ -279,6 +279,7 @@ class GraphAligner(Aligner):
         neighbor_noise: np.ndarray | None = None,
         own_pose: Pose | None = None,
         neighbor_pose: Pose | None = None,
+        neighbor_fused: np.ndarray | None = None,
     ) -> None:
         with self._timing():
             if self.use_sightings and own_pose is not None and neighbor_pose is not None:
@@ -287,7 +288,19 @@ class GraphAligner(Aligner):
                 return
             own, neighbor = np.array(own), np.array(neighbor)  # copies: both buffers outlive the caller's arrays
             if self.config.use_dynamic and own_noise is not None and neighbor_noise is not None:
-                self._detection_buffer.append((stamp, own, np.array(own_noise), neighbor, np.array(neighbor_noise)))
+                # registration pairs only the neighbour's detections whose object the tracker left open
+                free = np.ones(len(neighbor), dtype=bool)
+                if neighbor_fused is not None:
+                    if np.shape(neighbor_fused) != (len(neighbor),):
+                        raise ValueError(
+                            f"{self.robot}->{self.neighbor} at {stamp}: neighbor_fused has shape "
+                            f"{np.shape(neighbor_fused)}, expected ({len(neighbor)},) like the neighbour's detections"
+                        )
+                    free = ~np.asarray(neighbor_fused, dtype=bool)
+                if free.any():
+                    self._detection_buffer.append(
+                        (stamp, own, np.array(own_noise), neighbor[free], np.array(neighbor_noise)[free])
+                    )
             if not self.config.relocalization:
                 return
             self._concurrent.append(stamp, own, neighbor)
@@ -388,7 +401,11 @@ class GraphAligner(Aligner):
         """Co-visible pairs the tracker did not associate (e.g. because the neighbour's rows were not
         coupled): at each stamp, a detection of each robot that is the other's only candidate within the
         chi-square gate under the current estimate. Detections already in a tracker pair are left out, so
-        no detection counts twice."""
+        no detection counts twice, and so are the neighbour's detections that the tracker fused into any
+        of this robot's tracks (``neighbor_fused`` of :meth:`on_detections`): the tracker has decided which
+        object each of those is. Without that, where i sees only A and j only B (people walking together,
+        or one robot's view occluded), the pair A-B is each other's only candidate once Sigma_i^j has grown,
+        and a few seconds of it pull the estimate by the distance between them."""
         if not frames or not (self._is_validated() or self.config.register_before_validation):
             return
         if self._candidate is not None:

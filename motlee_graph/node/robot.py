@@ -201,6 +201,7 @@ class Robot:
                     neighbor_noise=self.tracker.neighbor_detection_noise[neighbor],
                     own_pose=self._odometry.pose,
                     neighbor_pose=self.tracker.neighbor_odometry.get(neighbor),
+                    neighbor_fused=self.tracker.neighbor_detection_fused.get(neighbor),
                 )
             aligner.on_frame(stamp, self._odometry, by_neighbor[neighbor])
         alignments = []

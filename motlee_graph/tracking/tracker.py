@@ -149,6 +149,9 @@ class KCFTracker:
         self.neighbor_detections: dict[str, np.ndarray] = {}
         self.neighbor_detection_noise: dict[str, np.ndarray] = {}
         self.neighbor_odometry: dict[str, Pose] = {}
+        self.neighbor_detection_fused: dict[str, np.ndarray] = {}
+        """Per neighbour, which of ``neighbor_detections`` this frame's fusion put into one of this robot's
+        tracks (bool, same order): the tracker has decided which object each of them is."""
         self._merge_streaks: dict[tuple[str, str], int] = {}
         self._next_number = 0
         self._stamp: float | None = None
@@ -368,9 +371,12 @@ class KCFTracker:
         lost_before = self.lost() & ~frame.reinitialised
         pending: list[tuple[int, int, TrackExchange]] = []
         adopted: list[int] = []
+        fused_rows: dict[str, list[int]] = {e.sender: [] for e in exchanges}
         for exchange in sorted(exchanges, key=lambda e: e.sender):
             sender_lost = exchange.staleness >= cfg.coast_frames
             for foreign_row, local_row in self._map_exchange(exchange, lost_before):
+                if exchange.observed[foreign_row]:
+                    fused_rows[exchange.sender].append(foreign_row)
                 if local_row is None:
                     local_row = self._adopt(exchange, foreign_row)
                     frame.grow(len(bank))
@@ -395,6 +401,11 @@ class KCFTracker:
                     pending.append((local_row, foreign_row, exchange))
         if adopted and self._unassigned:
             self._associate_leftovers(np.array(adopted))
+        self.neighbor_detection_fused = {}
+        for exchange in exchanges:
+            fused = np.zeros(len(exchange.observed), dtype=bool)
+            fused[fused_rows[exchange.sender]] = True
+            self.neighbor_detection_fused[exchange.sender] = fused[exchange.observed]
 
         consensus = frame.consensus if cfg.consensus else None
         bank.states, bank.covariances = kcf_update(
