@@ -35,14 +35,21 @@ def tracker_config(**overrides) -> TrackerConfig:
     return TrackerConfig(**base)
 
 
-def make_team(scenario: Scenario, config: Config | None = None) -> dict[str, Robot]:
+class RecordingAligner(FixedAligner):
+    """A fixed aligner that keeps what :meth:`on_detections` was last given."""
+
+    def on_detections(self, stamp, own, neighbor, **kwargs):
+        self.last_detections = (stamp, np.array(own), np.array(neighbor), kwargs)
+
+
+def make_team(scenario: Scenario, config: Config | None = None, aligner=FixedAligner) -> dict[str, Robot]:
     config = config or Config(tracker=tracker_config())
     return {
         name: Robot(
             name,
             scenario,
             config,
-            {n: FixedAligner(name, n, scenario.initial_transform(name, n)) for n in scenario.neighbors(name)},
+            {n: aligner(name, n, scenario.initial_transform(name, n)) for n in scenario.neighbors(name)},
         )
         for name in scenario.robots
     }
@@ -215,7 +222,7 @@ def test_two_robot_round_trip_over_the_in_process_bus():
         landmark_class="cone",
         initial_alignment={"alpha": Pose.from_gtsam(b_alpha), "bravo": Pose.from_gtsam(b_bravo)},
     )
-    team = make_team(scenario)
+    team = make_team(scenario, aligner=RecordingAligner)
     bus = InProcessBus(scenario)
     frames_of_local = {"alpha": b_alpha, "bravo": b_bravo}
     rng = np.random.default_rng(42)
@@ -257,6 +264,10 @@ def test_two_robot_round_trip_over_the_in_process_bus():
     (shared_bravo,) = [t for i, t in tracks["bravo"].items() if i != alpha_only_id]
     np.testing.assert_allclose(shared_bravo.position, t_ab.transformFrom(shared_alpha.position), atol=0.02)
     assert team["alpha"].tracker.mappings.get(("bravo", shared_bravo.id)) == shared_alpha.id
+    # bravo's aligner got alpha's two detections of the last frame, both fused into bravo's tracks
+    stamp, own, theirs, extra = team["bravo"].aligners["alpha"].last_detections
+    assert stamp == pytest.approx(2.9) and len(own) == 1 and len(theirs) == 2
+    np.testing.assert_array_equal(extra["neighbor_fused"], [True, True])
     # alignments: each robot reports its (fixed) estimate of every neighbour at least once a second
     for name, neighbor in (("alpha", "bravo"), ("bravo", "alpha")):
         stamps = [a.stamp for a in alignments if a.robot == name and a.neighbor == neighbor]
