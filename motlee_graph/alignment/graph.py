@@ -282,6 +282,11 @@ class GraphAligner(Aligner):
         neighbor_fused: np.ndarray | None = None,
     ) -> None:
         with self._timing():
+            if neighbor_fused is not None and np.shape(neighbor_fused) != (len(neighbor),):
+                raise ValueError(
+                    f"{self.robot}->{self.neighbor} at {stamp}: neighbor_fused has shape "
+                    f"{np.shape(neighbor_fused)}, expected ({len(neighbor)},) like the neighbour's detections"
+                )
             if self.use_sightings and own_pose is not None and neighbor_pose is not None:
                 self._add_sightings(stamp, own, own_noise, neighbor, neighbor_noise, own_pose, neighbor_pose)
             if not len(own) or not len(neighbor):
@@ -289,14 +294,7 @@ class GraphAligner(Aligner):
             own, neighbor = np.array(own), np.array(neighbor)  # copies: both buffers outlive the caller's arrays
             if self.config.use_dynamic and own_noise is not None and neighbor_noise is not None:
                 # registration pairs only the neighbour's detections whose object the tracker left open
-                free = np.ones(len(neighbor), dtype=bool)
-                if neighbor_fused is not None:
-                    if np.shape(neighbor_fused) != (len(neighbor),):
-                        raise ValueError(
-                            f"{self.robot}->{self.neighbor} at {stamp}: neighbor_fused has shape "
-                            f"{np.shape(neighbor_fused)}, expected ({len(neighbor)},) like the neighbour's detections"
-                        )
-                    free = ~np.asarray(neighbor_fused, dtype=bool)
+                free = ~np.asarray(neighbor_fused, bool) if neighbor_fused is not None else np.ones(len(neighbor), bool)
                 if free.any():
                     self._detection_buffer.append(
                         (stamp, own, np.array(own_noise), neighbor[free], np.array(neighbor_noise)[free])
