@@ -72,6 +72,7 @@ alignment:
     relocalization_iterations: 200
     relocalization_check_periods: 1
     relocalization_search_periods: 1
+    relocalization_startup_search: true
     relocalization_min_support: 15
     relocalization_ratio: 2.0
     relocalization_min_simultaneous: 5

@@ -246,6 +246,10 @@ class GraphConfig:
     """Check the current estimate's support every this many periods."""
     relocalization_search_periods: int = 1
     """Search (RANSAC) at most once every this many periods while the current estimate lacks support."""
+    relocalization_startup_search: bool = True
+    """Before the first check, search on every frame that brings concurrent detections, once they are enough
+    to contradict the prior: a wrong ``initial_alignment`` is then found as soon as the evidence allows and
+    confirmed at the first check, one period earlier than a search at that check would allow."""
     relocalization_min_support: int = 15
     """A relocalisation happens when the current estimate explains fewer than this many concurrent pairs
     in the window, and another alignment explains at least this many..."""

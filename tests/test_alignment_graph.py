@@ -279,6 +279,8 @@ def _feed_concurrent(aligner, rng, seconds, start, transform_of_frame, points=3)
 
 
 RELOCALIZING = GraphConfig(use_static=False, prior_sigma_translation=0.3, prior_sigma_heading_deg=3.0)
+# searching only at the checks, one period apart, so that each test below sees one decision per check
+AT_CHECKS = dataclasses.replace(RELOCALIZING, relocalization_startup_search=False)
 
 
 def test_relocalisation_waits_for_later_detections_to_confirm_the_candidate():
@@ -287,7 +289,7 @@ def test_relocalisation_waits_for_later_detections_to_confirm_the_candidate():
     smoother restarts there, validated."""
     truth = gtsam.Pose2(2.0, -1.0, 0.5)
     wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
-    aligner = GraphAligner("i", "j", wrong, RELOCALIZING)
+    aligner = GraphAligner("i", "j", wrong, AT_CHECKS)
     rng = np.random.default_rng(0)
     _feed_concurrent(aligner, rng, 1.1, 1000.0, lambda _: truth)
     assert aligner.stats.relocalizations == 0
@@ -305,13 +307,44 @@ def test_a_candidate_that_later_detections_do_not_support_is_never_adopted():
     is proposed again from the burst while it is in the window, and refused every time."""
     prior = gtsam.Pose2(2.0, -1.0, 0.5)
     other = prior.compose(gtsam.Pose2(4.0, 1.0, -0.4))
-    aligner = GraphAligner("i", "j", prior, RELOCALIZING)
+    aligner = GraphAligner("i", "j", prior, AT_CHECKS)
     rng = np.random.default_rng(1)
     _feed_concurrent(aligner, rng, 1.1, 1000.0, lambda _: other)
     assert aligner._candidate is not None
     _feed_concurrent(aligner, rng, 6.0, 1001.1, lambda _: None)
     assert aligner.stats.relocalizations == 0
     assert aligner.transform.equals(prior, 1e-9)
+
+
+def test_the_startup_search_finds_a_wrong_prior_before_the_first_check():
+    """The same 3 m error, searched on every frame until the first check: the candidate is there once the
+    window holds enough pairs (15, at 3 per frame: the fifth frame), and the first check, at 1 s,
+    confirms it on the frames since then, one period earlier than a search at the checks."""
+    truth = gtsam.Pose2(2.0, -1.0, 0.5)
+    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    aligner = GraphAligner("i", "j", wrong, RELOCALIZING)
+    rng = np.random.default_rng(0)
+    _feed_concurrent(aligner, rng, 0.4, 1000.0, lambda _: truth)
+    assert aligner._candidate is None  # 12 pairs: not enough to contradict the prior yet
+    _feed_concurrent(aligner, rng, 0.2, 1000.4, lambda _: truth)
+    assert aligner._candidate is not None
+    assert aligner.stats.relocalizations == 0
+    assert not aligner.estimate(1000.6).coupled
+    _feed_concurrent(aligner, rng, 0.5, 1000.6, lambda _: truth)
+    assert aligner.stats.relocalizations == 1
+    xi = gtsam.Pose2.Logmap(aligner.transform.between(truth))
+    assert np.linalg.norm(xi[:2]) < 0.05 and abs(xi[2]) < np.radians(1.0)
+    assert aligner.estimate(1001.1).coupled
+
+
+def test_the_startup_search_leaves_a_supported_prior_alone():
+    """Concurrent detections that the prior explains: no candidate, and the first check validates it."""
+    prior = gtsam.Pose2(2.0, -1.0, 0.5)
+    aligner = GraphAligner("i", "j", prior, RELOCALIZING)
+    _feed_concurrent(aligner, np.random.default_rng(3), 1.1, 1000.0, lambda _: prior)
+    assert aligner.stats.relocalizations == 0
+    assert aligner._candidate is None and aligner._validated
+    assert aligner.transform.equals(prior, 0.05)
 
 
 def test_without_confirmation_the_candidate_is_adopted_at_once():

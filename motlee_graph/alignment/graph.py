@@ -302,6 +302,8 @@ class GraphAligner(Aligner):
             if not self.config.relocalization:
                 return
             self._concurrent.append(stamp, own, neighbor)
+            if self.config.relocalization_startup_search and self._last_check < 1 and self._candidate is None:
+                self._search_at_startup()
 
     def on_maps(self, stamp: float, own: Sequence[LandmarkEntry], share: MapShare) -> None:
         with self._timing():
@@ -581,13 +583,31 @@ class GraphAligner(Aligner):
         self.stats.relocalizations += 1
         return True
 
+    def _search_at_startup(self) -> None:
+        """Before the first check (``relocalization_startup_search``): the check's test on this frame's
+        window, and a search when the prior is contradicted; a winner waits, as the candidate, for the first
+        check to confirm it on the detections that arrive meanwhile."""
+        cfg = self.config
+        candidates = self._concurrent.pairs()
+        possible = candidates.possible
+        if possible < cfg.relocalization_min_support:
+            return
+        current_support = candidates.support(self.transform, cfg.relocalization_threshold)
+        if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
+            return
+        self._search(candidates, current_support)
+
     def _propose_candidate(self, k: int, t_k: float, candidates, current_support: int) -> None:
+        """At most once every ``relocalization_search_periods`` periods, :meth:`_search`."""
+        if k - self._last_search < self.config.relocalization_search_periods:
+            return
+        self._last_search = k
+        self._search(candidates, current_support)
+
+    def _search(self, candidates, current_support: int) -> None:
         """Search (RANSAC) for an alignment that explains the window's concurrent detections far better than
         the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
         cfg = self.config
-        if k - self._last_search < cfg.relocalization_search_periods:
-            return
-        self._last_search = k
         best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
         if (
             best is None
