@@ -379,7 +379,7 @@ def test_an_untrusted_estimate_reports_the_unknown_prior_covariance():
     95 % bound; the tracker's covariance is the smoother's throughout. Once relocalised, both agree."""
     truth = gtsam.Pose2(2.0, -1.0, 0.5)
     wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
-    config = RELOCALIZING
+    config = AT_CHECKS  # the candidate waits from the first check to the second
     unknown = np.diag(
         [config.unknown_prior_sigma_translation**2] * 2 + [np.radians(config.unknown_prior_sigma_heading_deg) ** 2]
     )

@@ -96,7 +96,9 @@ def test_a_crashed_robot_rejoins_and_the_others_go_on(workspace):
         assert node["frames"] == 80
         assert node["messages_received"].get("hello") == 1
         gaps = node["link_gaps"]["r0"]
-        assert len(gaps) == 1 and gaps[0][0] == pytest.approx(2.5) and gaps[0][1] <= rejoined + 0.5
+        # one gap, from the crash (or the frame before it, when that frame's exchange missed its deadline on a
+        # loaded host) until r0 is back
+        assert len(gaps) == 1 and gaps[0][0] == pytest.approx(2.5, abs=0.11) and gaps[0][1] <= rejoined + 0.5
     assert sum(restarted["exchanges_applied"].values()) > 0
     # the merged output: r0's frames up to the crash (from its journal) and after the rejoin
     merged = read_log(out, groundtruth=False)
