@@ -8,6 +8,7 @@ so no deadline expires and the team must compute bit for bit what ``replay(..., 
 from __future__ import annotations
 
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -18,9 +19,10 @@ import pytest
 from motlee_graph.evaluation import evaluate
 from motlee_graph.io import read_log
 from motlee_graph.replay import replay
+from motlee_graph.runtime import launcher
 from motlee_graph.runtime.excerpt import write_excerpt
 from motlee_graph.runtime.faults import FaultConfig
-from motlee_graph.runtime.launcher import LaunchOptions, launch
+from motlee_graph.runtime.launcher import LaunchOptions, free_ports, launch
 from motlee_graph.runtime.local import run_team
 
 MOBILE = Path(__file__).resolve().parents[1] / "data" / "mobile.mcap"
@@ -137,3 +139,24 @@ def test_cli_launch_and_evaluate(short_log, workspace):
     )
     assert scored.returncode == 0, scored.stderr
     assert '"team"' in scored.stdout
+
+
+def test_free_ports_are_distinct_bindable_and_below_the_ephemeral_range(tmp_path, monkeypatch):
+    """Listening ports come from below the kernel's ephemeral range (outgoing connections take their source
+    ports from it), skip ports in use, and fall back to any free port when there is no room below."""
+    range_file = tmp_path / "ip_local_port_range"
+    range_file.write_text("32768\t60999\n")
+    monkeypatch.setattr(launcher, "_EPHEMERAL_RANGE", range_file)
+    first = free_ports(3)
+    assert len(set(first)) == 3 and all(10000 <= p < 32768 for p in first)
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as held:
+        held.bind(("127.0.0.1", first[0]))
+        held.listen()
+        again = free_ports(3)
+        assert first[0] not in again and len(set(again)) == 3
+        for port in again:
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+                sock.bind(("127.0.0.1", port))
+    range_file.write_text("1024\t65535\n")  # no room below: the kernel picks
+    fallback = free_ports(2)
+    assert len(set(fallback)) == 2 and all(p > 0 for p in fallback)

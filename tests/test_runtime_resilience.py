@@ -18,7 +18,7 @@ from motlee_graph.messages import Hello
 from motlee_graph.replay import replay
 from motlee_graph.runtime.excerpt import write_excerpt
 from motlee_graph.runtime.faults import FaultConfig, Partition
-from motlee_graph.runtime.launcher import CrashPlan, LaunchError, LaunchOptions, PartitionPlan, free_port, launch
+from motlee_graph.runtime.launcher import CrashPlan, LaunchError, LaunchOptions, PartitionPlan, free_ports, launch
 from motlee_graph.runtime.local import run_team
 from motlee_graph.runtime.node import NodeOptions, run_node
 from motlee_graph.transport.zenoh import ZenohSettings, ZenohTransport
@@ -157,7 +157,7 @@ def test_bad_peers_do_not_disturb_a_running_team(log3, workspace):
     garbage, wrong versions and unknown senders at them: all rejected and counted, and the team computes
     exactly what the replay computes."""
     scenario = read_log(log3, topics=[]).scenario
-    ports = {r: free_port() for r in scenario.robots}
+    ports = dict(zip(scenario.robots, free_ports(len(scenario.robots)), strict=True))
     results: dict = {}
     errors: list = []
 

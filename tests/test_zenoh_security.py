@@ -17,7 +17,7 @@ from test_zenoh_transport import collect
 
 from motlee_graph.io.messages import Scenario
 from motlee_graph.messages import Hello
-from motlee_graph.runtime.launcher import free_port
+from motlee_graph.runtime.launcher import free_ports
 from motlee_graph.transport.zenoh import ZenohSettings, ZenohTransport, access_control_policy, zenoh_config
 from motlee_graph.wire import encode_message
 
@@ -77,7 +77,7 @@ def tls(port: int) -> str:
 
 @pytest.mark.parametrize("acl", [False, True])
 def test_mutual_tls_team_and_an_impostor(pki, acl):
-    p0, p1, pm = free_port(), free_port(), free_port()
+    p0, p1, pm = free_ports(3)
     a = ZenohTransport(SCENARIO, "r0", ZenohSettings((tls(p0),), (tls(p1),), config_file=config_file(pki, "r0", acl)))
     b = mallory = None
     try:
@@ -114,7 +114,7 @@ def test_mutual_tls_team_and_an_impostor(pki, acl):
 
 
 def test_plain_tcp_peer_cannot_join_a_tls_team(pki):
-    p0, p1 = free_port(), free_port()
+    p0, p1 = free_ports(2)
     a = ZenohTransport(SCENARIO, "r0", ZenohSettings((tls(p0),), (), config_file=config_file(pki, "r0", True)))
     try:
         b = ZenohTransport(SCENARIO, "r1", ZenohSettings((f"tcp/127.0.0.1:{p1}",), (f"tcp/localhost:{p0}",)))

@@ -15,7 +15,7 @@ from test_wire_format import assert_identical, track_exchange
 from motlee_graph.io.messages import Scenario
 from motlee_graph.messages import Hello
 from motlee_graph.runtime.faults import FaultConfig, FaultInjector
-from motlee_graph.runtime.launcher import free_port
+from motlee_graph.runtime.launcher import free_ports
 from motlee_graph.transport.zenoh import ZenohSettings, ZenohTransport, message_key, zenoh_config
 from motlee_graph.wire import encode_message
 
@@ -42,7 +42,7 @@ def wait_for(condition, timeout: float = 10.0) -> bool:
 @pytest.fixture
 def pair():
     """r1 and r0 connected over loopback TCP."""
-    p0, p1 = free_port(), free_port()
+    p0, p1 = free_ports(2)
     a = ZenohTransport(SCENARIO, "r0", settings(p0, p1))
     b = None
     try:
@@ -166,7 +166,7 @@ def test_messages_from_a_non_neighbor_are_rejected(pair):
 
 
 def test_injected_loss_and_delay_keep_each_senders_order():
-    p0, p1 = free_port(), free_port()
+    p0, p1 = free_ports(2)
     faults = FaultInjector(FaultConfig(drop_probability=0.3, jitter=0.05, seed=3), "r1", T0)
     a = ZenohTransport(SCENARIO, "r0", settings(p0, p1))
     try:

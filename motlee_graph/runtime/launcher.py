@@ -36,7 +36,16 @@ from .faults import FaultConfig, Partition
 from .node import stats_path
 from .output import MergeResult, merge_outputs
 
-__all__ = ["CrashPlan", "LaunchError", "LaunchOptions", "LaunchResult", "PartitionPlan", "free_port", "launch"]
+__all__ = [
+    "CrashPlan",
+    "LaunchError",
+    "LaunchOptions",
+    "LaunchResult",
+    "PartitionPlan",
+    "free_port",
+    "free_ports",
+    "launch",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -152,11 +161,57 @@ class LaunchResult:
         return out
 
 
-def free_port(host: str = "127.0.0.1") -> int:
-    """A TCP port that is free now on ``host``."""
+_EPHEMERAL_RANGE = Path("/proc/sys/net/ipv4/ip_local_port_range")
+_LOWEST_LISTEN_PORT = 10000
+
+
+def _listen_ports() -> range:
+    """Ports to listen on: those below the kernel's ephemeral range, from which outgoing connections take
+    their source ports. A peer that keeps dialling a port nobody listens on yet can take that port as its
+    own source port (on loopback it can even connect to itself), and the listener then fails with "address
+    already in use". Empty when the range is unknown or leaves no room below it."""
+    try:
+        low = int(_EPHEMERAL_RANGE.read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return range(0)
+    return range(_LOWEST_LISTEN_PORT, low) if low > _LOWEST_LISTEN_PORT else range(0)
+
+
+def _bindable(host: str, port: int) -> bool:
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind((host, 0))
-        return sock.getsockname()[1]
+        try:
+            sock.bind((host, port))
+        except OSError:
+            return False
+    return True
+
+
+def free_ports(count: int, host: str = "127.0.0.1") -> list[int]:
+    """``count`` distinct TCP ports that are free now on ``host``, below the ephemeral range when there is
+    room (see :func:`_listen_ports`), else any free ports the kernel hands out. The scan starts at an offset
+    derived from the process id, so that concurrent launches rarely try the same ports."""
+    candidates = _listen_ports()
+    ports: list[int] = []
+    if len(candidates):
+        start = (os.getpid() * 7919) % len(candidates)
+        for step in range(len(candidates)):
+            port = candidates[(start + step) % len(candidates)]
+            if _bindable(host, port):
+                ports.append(port)
+                if len(ports) == count:
+                    return ports
+    while len(ports) < count:
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            sock.bind((host, 0))
+            port = sock.getsockname()[1]
+        if port not in ports:
+            ports.append(port)
+    return ports
+
+
+def free_port(host: str = "127.0.0.1") -> int:
+    """One port of :func:`free_ports`."""
+    return free_ports(1, host)[0]
 
 
 @dataclass
@@ -224,12 +279,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
     workdir.mkdir(parents=True, exist_ok=True)
     config_path = output.with_name(output.stem + ".config.yaml")
     dump_yaml(cfg, config_path)
-    ports = {}
-    for robot in robots:
-        port = free_port(options.host)
-        while port in ports.values():
-            port = free_port(options.host)
-        ports[robot] = port
+    ports = dict(zip(robots, free_ports(len(robots), options.host), strict=True))
     endpoint = {r: f"tcp/{options.host}:{p}" for r, p in ports.items()}
     crash_of = {plan.robot: plan for plan in options.crashes}
 
