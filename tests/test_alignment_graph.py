@@ -279,6 +279,15 @@ def _feed_concurrent(aligner, rng, seconds, start, transform_of_frame, points=3)
 
 
 RELOCALIZING = GraphConfig(use_static=False, prior_sigma_translation=0.3, prior_sigma_heading_deg=3.0)
+TRUTH = gtsam.Pose2(2.0, -1.0, 0.5)
+THREE_METRES_OFF = TRUTH.compose(gtsam.Pose2(3.0, 0.0, 0.3))  # a wrong initial alignment
+
+
+def _assert_relocalised_to(aligner, truth):
+    xi = gtsam.Pose2.Logmap(aligner.transform.between(truth))
+    assert np.linalg.norm(xi[:2]) < 0.05 and abs(xi[2]) < np.radians(1.0)
+
+
 # searching only at the checks, one period apart, so that each test below sees one decision per check
 AT_CHECKS = dataclasses.replace(RELOCALIZING, relocalization_startup_search=False)
 
@@ -287,8 +296,7 @@ def test_relocalisation_waits_for_later_detections_to_confirm_the_candidate():
     """A prior 3 m off: the check at 1 s finds the true alignment but only proposes it (the estimate is
     contested, so the tracker gets nothing of j's); detections after that support it, so at 2 s the
     smoother restarts there, validated."""
-    truth = gtsam.Pose2(2.0, -1.0, 0.5)
-    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    truth, wrong = TRUTH, THREE_METRES_OFF
     aligner = GraphAligner("i", "j", wrong, AT_CHECKS)
     rng = np.random.default_rng(0)
     _feed_concurrent(aligner, rng, 1.1, 1000.0, lambda _: truth)
@@ -297,8 +305,7 @@ def test_relocalisation_waits_for_later_detections_to_confirm_the_candidate():
     assert not aligner.estimate(1001.0).coupled
     _feed_concurrent(aligner, rng, 1.0, 1001.1, lambda _: truth)
     assert aligner.stats.relocalizations == 1
-    xi = gtsam.Pose2.Logmap(aligner.transform.between(truth))
-    assert np.linalg.norm(xi[:2]) < 0.05 and abs(xi[2]) < np.radians(1.0)
+    _assert_relocalised_to(aligner, truth)
     assert aligner.estimate(1002.1).coupled
 
 
@@ -320,8 +327,7 @@ def test_the_startup_search_finds_a_wrong_prior_before_the_first_check():
     """The same 3 m error, searched on every frame until the first check: the candidate is there once the
     window holds enough pairs (15, at 3 per frame: the fifth frame), and the first check, at 1 s,
     confirms it on the frames since then, one period earlier than a search at the checks."""
-    truth = gtsam.Pose2(2.0, -1.0, 0.5)
-    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    truth, wrong = TRUTH, THREE_METRES_OFF
     aligner = GraphAligner("i", "j", wrong, RELOCALIZING)
     rng = np.random.default_rng(0)
     _feed_concurrent(aligner, rng, 0.4, 1000.0, lambda _: truth)
@@ -332,8 +338,7 @@ def test_the_startup_search_finds_a_wrong_prior_before_the_first_check():
     assert not aligner.estimate(1000.6).coupled
     _feed_concurrent(aligner, rng, 0.5, 1000.6, lambda _: truth)
     assert aligner.stats.relocalizations == 1
-    xi = gtsam.Pose2.Logmap(aligner.transform.between(truth))
-    assert np.linalg.norm(xi[:2]) < 0.05 and abs(xi[2]) < np.radians(1.0)
+    _assert_relocalised_to(aligner, truth)
     assert aligner.estimate(1001.1).coupled
 
 
@@ -377,8 +382,7 @@ def test_an_untrusted_estimate_reports_the_unknown_prior_covariance():
     """A prior 3 m off: while the estimate is not trusted (before the first check, then while the candidate
     waits) the reported Sigma_i^j adds the unknown-prior covariance, so the prior's error is within the
     95 % bound; the tracker's covariance is the smoother's throughout. Once relocalised, both agree."""
-    truth = gtsam.Pose2(2.0, -1.0, 0.5)
-    wrong = truth.compose(gtsam.Pose2(3.0, 0.0, 0.3))
+    truth, wrong = TRUTH, THREE_METRES_OFF
     config = AT_CHECKS  # the candidate waits from the first check to the second
     unknown = np.diag(
         [config.unknown_prior_sigma_translation**2] * 2 + [np.radians(config.unknown_prior_sigma_heading_deg) ** 2]

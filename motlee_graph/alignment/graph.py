@@ -557,7 +557,7 @@ class GraphAligner(Aligner):
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
-        if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
+        if self._beyond_improvement(current_support, possible):
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
         best = self._confirm_candidate(current_support, candidates)
@@ -583,6 +583,14 @@ class GraphAligner(Aligner):
         self.stats.relocalizations += 1
         return True
 
+    def _beyond_improvement(self, current_support: int, possible: int) -> bool:
+        """Whether no alignment could be much better supported than the current one: it explains
+        ``relocalization_min_support`` pairs, or ``relocalization_ratio`` times its support reaches the
+        ``possible`` pairs of the window."""
+        cfg = self.config
+        supported = current_support >= cfg.relocalization_min_support
+        return supported or current_support * cfg.relocalization_ratio >= possible
+
     def _search_at_startup(self) -> None:
         """Before the first check (``relocalization_startup_search``): the check's test on this frame's
         window, and a search when the prior is contradicted; a winner waits, as the candidate, for the first
@@ -593,7 +601,7 @@ class GraphAligner(Aligner):
         if possible < cfg.relocalization_min_support:
             return
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
-        if current_support >= cfg.relocalization_min_support or current_support * cfg.relocalization_ratio >= possible:
+        if self._beyond_improvement(current_support, possible):
             return
         self._search(candidates, current_support)
 
