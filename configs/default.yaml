@@ -82,6 +82,7 @@ alignment:
     coupling_sigma: 1.0
     register_before_validation: true
     couple_before_validation: true
+    provisional_before_check: true
     validation_min_support: 6
     validation_map_pairs: 3
     validation_map_distance: 0.3

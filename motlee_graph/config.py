@@ -276,6 +276,12 @@ class GraphConfig:
     """Let the tracker use the prior (``initial_alignment`` with its covariance) before it is validated, once a
     relocalisation check has run and no better-supported alignment is waiting for confirmation; tracker pairs
     still wait for validation. Off: nothing of the neighbour's is fused until the estimate is validated."""
+    provisional_before_check: bool = True
+    """With an ``initial_alignment``, until the second relocalisation check, while no candidate waits and the
+    startup search has not found the prior contradicted, let the tracker report the neighbour's tracks that
+    it does not fuse (all of them before the first check) as provisional tracks: shown where none of its own
+    explain them, never fused or adopted, so that nothing of them outlasts a wrong prior. Until the second
+    check because a track coupled at the first is adopted only once the neighbour measures it again."""
     validation_min_support: int = 6
     """The estimate is validated once it explains this many concurrent detection pairs (association-free)."""
     validation_map_pairs: int = 3

@@ -32,6 +32,8 @@ class AlignmentEstimate:
     ``coupling_sigma`` [m], when set, lets the tracker share a track with the neighbour only where the
     alignment's uncertainty projected at the track (one standard deviation) is below it, and ``coupled``
     False shares none: information the neighbour could not associate reliably would only make ghosts.
+    ``provisional`` True lets robot i still *report* the neighbour's uncoupled tracks, unfused, where none of
+    its own explain them (:meth:`KCFTracker.provisional_tracks`): nothing contradicts the estimate yet.
     """
 
     stamp: float
@@ -41,6 +43,7 @@ class AlignmentEstimate:
     gate_scale: float = 1.0
     coupled: bool = True
     coupling_sigma: float | None = None
+    provisional: bool = False
 
 
 class Aligner(ABC):

@@ -145,6 +145,7 @@ class GraphAligner(Aligner):
         self.smoother = _new_smoother(cfg.lag)
         unknown = _pose_sigmas(cfg.unknown_prior_sigma_translation, cfg.unknown_prior_sigma_heading_deg)
         self._unknown_prior_covariance = np.diag(unknown**2)
+        self._prior_known = initial is not None
         if initial is not None:
             self.transform = initial
             self._prior_sigmas = _pose_sigmas(cfg.prior_sigma_translation, cfg.prior_sigma_heading_deg)
@@ -177,6 +178,7 @@ class GraphAligner(Aligner):
         self._icp_cache: tuple | None = None
         self._rate_cache: tuple[tuple, np.ndarray] | None = None
         self._last_search = -(10**9)
+        self._prior_contradicted = False
         self._last_check = -(10**9)
         self._maps: tuple[np.ndarray, np.ndarray] | None = None
         if cfg.robust_loss == "huber":
@@ -240,6 +242,7 @@ class GraphAligner(Aligner):
             covariance,
             coupled=trusted,
             coupling_sigma=self.config.coupling_sigma,
+            provisional=self._provisional(),
         )
 
     # ------------------------------------------------------------------------------------------ inputs
@@ -521,6 +524,19 @@ class GraphAligner(Aligner):
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
         return self._validated
 
+    def _provisional(self) -> bool:
+        """Whether the tracker may report, unfused, the neighbour's tracks it does not fuse
+        (``provisional_before_check``): with an ``initial_alignment``, until the second relocalisation check,
+        while no candidate waits, and unless the startup search has found the prior contradicted by the
+        concurrent detections."""
+        return (
+            self.config.provisional_before_check
+            and self._prior_known
+            and self._last_check <= 1
+            and self._candidate is None
+            and not self._prior_contradicted
+        )
+
     def _uncontested(self) -> bool:
         """Whether the tracker may already use the (unvalidated) prior: ``couple_before_validation`` is on,
         a relocalisation check has run, and no better-supported alignment is waiting for confirmation."""
@@ -603,6 +619,7 @@ class GraphAligner(Aligner):
         current_support = candidates.support(self.transform, cfg.relocalization_threshold)
         if self._beyond_improvement(current_support, possible):
             return
+        self._prior_contradicted = True
         self._search(candidates, current_support)
 
     def _propose_candidate(self, k: int, t_k: float, candidates, current_support: int) -> None:

@@ -85,6 +85,7 @@ class Robot:
         self._last_share: float | None = None
         self._share_now = False
         self._last_output: dict[str, float] = {}
+        self._provisional_from: set[str] = set()
 
     # ------------------------------------------------------------------------------------------ phase 1
 
@@ -108,6 +109,7 @@ class Robot:
         pose = odometry.pose.to_gtsam()
         estimates = {n: aligner.estimate(stamp) for n, aligner in self.aligners.items()}
         self.tracker.gate_scale = max([1.0, *(e.gate_scale for e in estimates.values())])
+        self._provisional_from = {n for n, e in estimates.items() if e.provisional}
         self.tracker.begin_frame(stamp, pose, odometry.covariance, items)
         self.landmark_map.update(stamp, pose, odometry.covariance, items)
         outgoing: list = [
@@ -183,7 +185,7 @@ class Robot:
             raise RuntimeError(f"{self.name}: finish_frame() without sense()")
         stamp = self._stamp
         inbox, self._inbox = self._inbox, []
-        self.tracker.fuse(inbox)
+        self.tracker.fuse(inbox, provisional_from=self._provisional_from)
         by_neighbor: dict[str, list] = {n: [] for n in self.neighbors}
         for correspondence in self.tracker.correspondences:
             by_neighbor[correspondence.neighbor].append(correspondence)

@@ -28,7 +28,7 @@ Track management (distributed, after Casao et al., ICRA 2021):
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from dataclasses import dataclass, field
 
 import gtsam
@@ -163,6 +163,7 @@ class KCFTracker:
         self._noise = np.zeros((0, 2, 2))
         self._unassigned: list[int] = []
         self._prior_staleness = np.zeros(0, dtype=np.int64)
+        self._provisional: tuple[Track, ...] = ()
 
     @property
     def stamp(self) -> float | None:
@@ -344,8 +345,12 @@ class KCFTracker:
 
     # ------------------------------------------------------------------------------------------ phase 2
 
-    def fuse(self, exchanges: Sequence[TrackExchange]) -> None:
-        """Fuse the neighbours' messages of this frame and manage the tracks."""
+    def fuse(self, exchanges: Sequence[TrackExchange], *, provisional_from: Collection[str] = ()) -> None:
+        """Fuse the neighbours' messages of this frame and manage the tracks.
+
+        ``provisional_from`` names the senders whose uncoupled rows this robot may still report, unfused, as
+        provisional tracks (see :meth:`provisional_tracks`).
+        """
         if not self._frame_open:
             raise RuntimeError(f"{self.robot}: fuse() outside a frame; call begin_frame() first")
         for exchange in exchanges:
@@ -372,9 +377,11 @@ class KCFTracker:
         pending: list[tuple[int, int, TrackExchange]] = []
         adopted: list[int] = []
         fused_rows: dict[str, list[int]] = {e.sender: [] for e in exchanges}
+        mapped_rows: dict[str, set[int]] = {e.sender: set() for e in exchanges}
         for exchange in sorted(exchanges, key=lambda e: e.sender):
             sender_lost = exchange.staleness >= cfg.coast_frames
             for foreign_row, local_row in self._map_exchange(exchange, lost_before):
+                mapped_rows[exchange.sender].add(foreign_row)
                 if exchange.observed[foreign_row]:
                     fused_rows[exchange.sender].append(foreign_row)
                 if local_row is None:
@@ -415,6 +422,7 @@ class KCFTracker:
         self._pending, self._correspondences = pending, None  # built on demand, before rows change
         self._snapshot_correspondence_rows()
         self._manage()
+        self._provisional = self._provisional_rows(exchanges, provisional_from, mapped_rows)
         self._frame_open = False
 
     def _map_exchange(self, exchange: TrackExchange, lost: np.ndarray) -> list[tuple[int, int | None]]:
@@ -735,12 +743,76 @@ class KCFTracker:
         return rows
 
     def confirmed_tracks(self) -> tuple[Track, ...]:
-        """This robot's reported tracks (local frame), as the spec's Track entries."""
+        """This robot's reported tracks (local frame), as the spec's Track entries, then this frame's
+        provisional tracks (:meth:`provisional_tracks`)."""
         bank = self.bank
-        return tuple(
+        own = tuple(
             Track(bank.ids[r], bank.states[r, :2], bank.states[r, 2:], bank.covariances[r])
             for r in np.flatnonzero(self.reported())
         )
+        return own + self._provisional
+
+    def provisional_tracks(self) -> tuple[Track, ...]:
+        """Neighbours' tracks reported this frame without being fused or adopted (local frame).
+
+        A row of a sender named in ``fuse``'s ``provisional_from`` qualifies when:
+
+        * it was neither fused nor adopted this frame (it came uncoupled, or unmeasured and unknown here);
+        * the sender has confirmed it and observed it this frame or one of the two before;
+        * this robot holds no track of that id;
+        * no reported local track and no other sender's provisional row explains it (squared Mahalanobis
+          distance of the positions within the track-to-track gate). One sender's rows are distinct objects.
+
+        Nothing of it outlasts the frame: once the alignment is trusted the same rows arrive coupled and are
+        adopted under the same ids; if it is not, they stop being shown.
+        """
+        return self._provisional
+
+    def _provisional_rows(
+        self, exchanges: Sequence[TrackExchange], senders: Collection[str], mapped: dict[str, set[int]]
+    ) -> tuple[Track, ...]:
+        if not senders:
+            return ()
+        bank = self.bank
+        shown = self.reported()
+        positions = bank.states[shown, :2]
+        covariances = bank.covariances[shown][:, :2, :2]
+        taken = set(bank.ids)
+        gate = self._gate(self.config.track_gate_probability)
+        out: list[Track] = []
+        for exchange in sorted(exchanges, key=lambda e: e.sender):
+            if exchange.sender not in senders:
+                continue
+            recent = exchange.observed | (exchange.staleness < 2)
+            rows = [
+                row
+                for row in np.flatnonzero(exchange.confirmed & recent)
+                if row not in mapped[exchange.sender] and exchange.ids[row] not in taken
+            ]
+            if not rows:
+                continue
+            points = exchange.states[rows, :2]
+            point_covariances = exchange.covariances[rows][:, :2, :2]
+            if len(positions):
+                # rows of one sender are distinct objects; only this robot's tracks and other senders' rows
+                # can show the same object already
+                explained = (mahalanobis_squared(points, point_covariances, positions, covariances) <= gate).any(axis=1)
+            else:
+                explained = np.zeros(len(rows), dtype=bool)
+            for row, skip in zip(rows, explained, strict=True):
+                if not skip:
+                    out.append(
+                        Track(
+                            exchange.ids[row],
+                            exchange.states[row, :2],
+                            exchange.states[row, 2:],
+                            exchange.covariances[row],
+                        )
+                    )
+                    taken.add(exchange.ids[row])
+            positions = np.concatenate([positions, points[~explained]])
+            covariances = np.concatenate([covariances, point_covariances[~explained]])
+        return tuple(out)
 
 
 def _initial_covariance(position_covariance: np.ndarray, speed_sigma: float) -> np.ndarray:
