@@ -378,6 +378,37 @@ def test_the_prior_is_coupled_once_a_check_finds_it_uncontested():
         assert aligner.estimate(1001.5).coupled is expected
 
 
+def test_provisional_reports_last_until_the_second_check_and_need_a_prior():
+    """No evidence either way: j's tracks may be shown provisionally from the first frame until the second
+    check (2 s), and never without an initial alignment or with provisional_before_check off."""
+    prior = gtsam.Pose2(2.0, -1.0, 0.5)
+    aligner = GraphAligner("i", "j", prior, RELOCALIZING)
+    rng = np.random.default_rng(2)
+    assert aligner.estimate(1000.0).provisional
+    _feed_concurrent(aligner, rng, 1.5, 1000.0, lambda _: None, points=1)
+    assert aligner.estimate(1001.5).provisional  # after the first check, coupled and still provisional
+    _feed_concurrent(aligner, rng, 0.6, 1001.5, lambda _: None, points=1)
+    assert not aligner.estimate(1002.1).provisional
+    for initial, config in (
+        (None, RELOCALIZING),
+        (prior, dataclasses.replace(RELOCALIZING, provisional_before_check=False)),
+    ):
+        assert not GraphAligner("i", "j", initial, config).estimate(1000.0).provisional
+
+
+def test_a_prior_the_concurrent_detections_contradict_is_not_shown_provisionally():
+    """The 3 m error: once the window holds enough pairs to contradict the prior (15, the fifth frame), the
+    startup search runs and j's tracks are no longer shown through the prior, candidate or not."""
+    aligner = GraphAligner("i", "j", THREE_METRES_OFF, RELOCALIZING)
+    rng = np.random.default_rng(0)
+    _feed_concurrent(aligner, rng, 0.4, 1000.0, lambda _: TRUTH)
+    assert aligner.estimate(1000.4).provisional  # 12 pairs: nothing contradicts the prior yet
+    _feed_concurrent(aligner, rng, 0.1, 1000.4, lambda _: TRUTH)
+    assert not aligner.estimate(1000.5).provisional
+    _feed_concurrent(aligner, rng, 1.0, 1000.5, lambda _: TRUTH)
+    assert aligner.stats.relocalizations == 1 and not aligner.estimate(1001.5).provisional
+
+
 def test_an_untrusted_estimate_reports_the_unknown_prior_covariance():
     """A prior 3 m off: while the estimate is not trusted (before the first check, then while the candidate
     waits) the reported Sigma_i^j adds the unknown-prior covariance, so the prior's error is within the

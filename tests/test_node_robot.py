@@ -302,3 +302,39 @@ def test_hello_resets_the_senders_id_mappings_and_triggers_a_map_share():
     for robot in team.values():
         assert len(robot.finish_frame().tracks.tracks) == 1
     assert bravo.tracker.mappings[("alpha", "alpha.0")] == "bravo.0"  # re-learned by association
+
+
+def test_with_the_graph_aligner_a_neighbours_object_is_shown_before_the_first_check():
+    """Graph aligners with an exact initial alignment: before the first relocalisation check nothing is
+    coupled, yet bravo shows the object only alpha sees, provisionally under alpha's id and without holding a
+    track of it; after the first check it holds its own copy under the same id."""
+    from motlee_graph.alignment.graph import GraphAligner
+    from motlee_graph.config import GraphConfig
+
+    scenario = Scenario(
+        name="pair",
+        robots=("alpha", "bravo"),
+        rate_hz=10.0,
+        object_class="person",
+        initial_alignment={"alpha": Pose(0.0, 0.0, 0.0), "bravo": Pose(4.0, -2.0, 0.6)},
+    )
+    b_bravo = gtsam.Pose2(4.0, -2.0, 0.6)
+
+    def aligner(name, neighbor, initial):
+        return GraphAligner(name, neighbor, initial, GraphConfig(use_static=False))
+
+    team = make_team(scenario, aligner=aligner)
+    shown = {}
+    for k in range(16):
+        world = np.array([1.0 + 0.03 * k, 2.0])
+        seen = {"alpha": [world], "bravo": []}
+        outgoing = sense_all(team, k, seen)
+        deliver(team, outgoing)
+        shown[k] = {t.id: t.position for t in team["bravo"].finish_frame().tracks.tracks}
+        team["alpha"].finish_frame()
+        if k == 5:
+            assert not exchange(outgoing, "alpha", "bravo").coupled.any()
+            assert shown[k].keys() == {"alpha.0"} and len(team["bravo"].tracker.bank) == 0
+            np.testing.assert_allclose(shown[k]["alpha.0"], b_bravo.transformTo(world), atol=0.05)
+    assert all(shown[k].keys() == {"alpha.0"} for k in range(2, 16))
+    assert team["bravo"].tracker.bank.ids == ["alpha.0"]
