@@ -23,7 +23,9 @@ Track management (distributed, after Casao et al., ICRA 2021):
   it is deleted when nobody has observed it for ``kappa`` frames;
 * ids are unique across the team: a robot keeps a neighbour's id when it adopts that neighbour's track, and
   two tentative tracks mapped to each other take the smaller id, so the team converges on one id per object;
-* duplicates (two local tracks on top of each other for ``merge_frames`` frames) are merged.
+* duplicates (two local tracks on top of each other for ``merge_frames`` frames) are merged;
+* a neighbour's rows that the fusion leaves out (sent uncoupled, or not measured and unknown here) may be
+  *shown* for the frame as provisional tracks, never held (:meth:`KCFTracker.provisional_tracks`).
 """
 
 from __future__ import annotations
