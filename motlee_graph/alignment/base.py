@@ -32,8 +32,9 @@ class AlignmentEstimate:
     ``coupling_sigma`` [m], when set, lets the tracker share a track with the neighbour only where the
     alignment's uncertainty projected at the track (one standard deviation) is below it, and ``coupled``
     False shares none: information the neighbour could not associate reliably would only make ghosts.
-    ``provisional`` True lets robot i still *report* the neighbour's uncoupled tracks, unfused, where none of
-    its own explain them (:meth:`KCFTracker.provisional_tracks`): nothing contradicts the estimate yet.
+    ``provisional`` True lets robot i still *report* the neighbour's tracks that its fusion leaves out,
+    unfused, where none of its own explain them (:meth:`KCFTracker.provisional_tracks`): nothing contradicts
+    the estimate yet.
     """
 
     stamp: float

@@ -350,8 +350,9 @@ class KCFTracker:
     def fuse(self, exchanges: Sequence[TrackExchange], *, provisional_from: Collection[str] = ()) -> None:
         """Fuse the neighbours' messages of this frame and manage the tracks.
 
-        ``provisional_from`` names the senders whose uncoupled rows this robot may still report, unfused, as
-        provisional tracks (see :meth:`provisional_tracks`).
+        ``provisional_from`` names the senders whose rows that this fusion leaves out (uncoupled, or unmeasured
+        and unknown here) this robot may still report, unfused, as provisional tracks (see
+        :meth:`provisional_tracks`).
         """
         if not self._frame_open:
             raise RuntimeError(f"{self.robot}: fuse() outside a frame; call begin_frame() first")
