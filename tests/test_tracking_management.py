@@ -57,9 +57,11 @@ def solo_frame_with(tracker, k, detection):
     tracker.fuse([])
 
 
-def team_frame(trackers, k, detections, alignments=None):
-    """One frame; ``alignments[(i, j)]`` is T_i^j (identity when missing), exact."""
+def team_frame(trackers, k, detections, alignments=None, *, coupled=True, provisional=None):
+    """One frame; ``alignments[(i, j)]`` is T_i^j (identity when missing), exact. ``coupled`` False: nobody
+    couples (as before the first check); ``provisional[name]`` are the senders whose rows ``name`` may show."""
     alignments = alignments or {}
+    provisional = provisional or {}
     for t in trackers:
         t.begin_frame(k * DT, IDENTITY, ZERO3, [det(p) for p in detections.get(t.robot, ())])
     inbox = {t.robot: [] for t in trackers}
@@ -67,9 +69,9 @@ def team_frame(trackers, k, detections, alignments=None):
         for other in trackers:
             if other is not t:
                 transform = alignments.get((t.robot, other.robot), IDENTITY)
-                inbox[other.robot].append(t.exchange_for(other.robot, transform, ZERO3))
+                inbox[other.robot].append(t.exchange_for(other.robot, transform, ZERO3, coupled=coupled))
     for t in trackers:
-        t.fuse(inbox[t.robot])
+        t.fuse(inbox[t.robot], provisional_from=provisional.get(t.robot, ()))
 
 
 def reported_ids(tracker) -> list[str]:
@@ -421,21 +423,6 @@ def test_the_tracker_marks_which_neighbour_detections_it_fused():
 # --------------------------------------------------------------------------------------------- provisional
 
 
-def uncoupled_frame(trackers, k, detections, alignments, provisional):
-    """One frame in which nobody couples (as before the first check); ``provisional[name]`` are the senders
-    whose rows ``name`` may show."""
-    for t in trackers:
-        t.begin_frame(k * DT, IDENTITY, ZERO3, [det(p) for p in detections.get(t.robot, ())])
-    inbox = {t.robot: [] for t in trackers}
-    for t in trackers:
-        for other in trackers:
-            if other is not t:
-                transform = alignments.get((t.robot, other.robot), IDENTITY)
-                inbox[other.robot].append(t.exchange_for(other.robot, transform, ZERO3, coupled=False))
-    for t in trackers:
-        t.fuse(inbox[t.robot], provisional_from=provisional.get(t.robot, ()))
-
-
 def test_uncoupled_neighbour_tracks_are_shown_provisionally_but_never_adopted():
     """Alpha sees A; bravo sees A, and B and C 0.4 m apart, which alpha does not see. Alpha shows bravo's B
     and C (one sender's rows are distinct objects) in its own frame, not bravo's A (its own track explains
@@ -447,14 +434,14 @@ def test_uncoupled_neighbour_tracks_are_shown_provisionally_but_never_adopted():
     a_in_bravo = np.array(t_ba.inverse().transformFrom(np.array([1.0, 1.0])))
     seen = {"alpha": [[1.0, 1.0]], "bravo": [a_in_bravo, [4.0, -2.0], [4.0, -1.6]]}
     for k in range(3):
-        uncoupled_frame([alpha, bravo], k, seen, alignments, {"alpha": {"bravo"}})
+        team_frame([alpha, bravo], k, seen, alignments, coupled=False, provisional={"alpha": {"bravo"}})
     assert alpha.bank.ids == ["alpha.0"] and bravo.bank.ids == ["bravo.0", "bravo.1", "bravo.2"]
     shown = {t.id: t.position for t in alpha.provisional_tracks()}
     assert sorted(shown) == ["bravo.1", "bravo.2"]
     np.testing.assert_allclose(shown["bravo.1"], t_ba.transformFrom(np.array([4.0, -2.0])), atol=0.05)
     assert reported_ids(alpha) == ["alpha.0", "bravo.1", "bravo.2"]
     assert reported_ids(bravo) == ["bravo.0", "bravo.1", "bravo.2"]  # alpha was not named for bravo
-    uncoupled_frame([alpha, bravo], 3, seen, alignments, {})
+    team_frame([alpha, bravo], 3, seen, alignments, coupled=False, provisional={})
     assert reported_ids(alpha) == ["alpha.0"] and alpha.provisional_tracks() == ()
 
 
@@ -465,10 +452,10 @@ def test_one_object_shown_by_two_senders_is_shown_once_and_stale_rows_not_at_all
     team = [KCFTracker(name, cfg) for name in ("alpha", "bravo", "charlie")]
     seen = {"alpha": [[1.0, 1.0]], "bravo": [[1.02, 0.99]]}
     for k in range(2):
-        uncoupled_frame(team, k, seen, {}, {"charlie": {"alpha", "bravo"}})
+        team_frame(team, k, seen, coupled=False, provisional={"charlie": {"alpha", "bravo"}})
     charlie = team[2]
     assert [t.id for t in charlie.provisional_tracks()] == ["alpha.0"]
     assert len(charlie.bank) == 0
     for k in range(2, 5):
-        uncoupled_frame(team, k, {}, {}, {"charlie": {"alpha", "bravo"}})
+        team_frame(team, k, {}, coupled=False, provisional={"charlie": {"alpha", "bravo"}})
         assert bool(charlie.provisional_tracks()) is (k < 4)
