@@ -49,15 +49,16 @@ def by_robot(result) -> dict[str, dict]:
 
 
 def test_messages_later_than_the_deadline_are_counted_and_dropped(log3, workspace):
-    """Every message is held 0.05-0.25 s, the deadline is 0.1 s: the late ones are dropped, never fused into
-    a later frame, and every robot still reports every frame."""
+    """Every message is held 0-0.3 s, the deadline is 0.1 s: the late ones are dropped, never fused into
+    a later frame, and every robot still reports every frame. (Holds start at 0 s, so that a third of the
+    exchanges are in time even when a loaded machine delays the senders by tens of milliseconds.)"""
     out = workspace / "late.mcap"
     options = LaunchOptions(
         log3,
         out,
         method="none",
         config={"node": {"frame_deadline": 0.1}},
-        faults=FaultConfig(delay=0.05, jitter=0.2, seed=1),
+        faults=FaultConfig(delay=0.0, jitter=0.3, seed=1),
         timeout=TIMEOUT,
     )
     result = launch(options)
