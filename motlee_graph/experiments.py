@@ -3,6 +3,9 @@
 * :func:`compare` replays every method on every log and aggregates per method over the logs.
 * :func:`sweep` runs a general list of :class:`RunSpec` jobs (label, log, method, config, parameters), e.g. the
   static experiment (several logs per initial-alignment error sigma_t), and aggregates per (label, method).
+* :func:`paired_differences` compares each method with a reference method log by log (mean difference, its
+  standard error and 95 % interval, wins and losses, paired t-test): on a handful of recordings, per-log
+  differences between methods vary far more than their means do, and the pairing removes what the logs share.
 * :func:`run_jobs` is the engine under both: each job is replayed with :func:`motlee_graph.replay.replay`
   (output to a temporary or given directory) and scored with :func:`motlee_graph.evaluation.evaluate`.
 
@@ -25,6 +28,7 @@ import math
 import multiprocessing
 import os
 import re
+import statistics
 import tempfile
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -37,11 +41,13 @@ __all__ = [
     "METRIC_LABELS",
     "ComparisonResult",
     "GroupSummary",
+    "PairedDifference",
     "RunFailed",
     "RunMetrics",
     "RunResult",
     "RunSpec",
     "compare",
+    "paired_differences",
     "run_jobs",
     "summarise",
     "sweep",
@@ -219,6 +225,34 @@ class GroupSummary:
 
 
 @dataclass(frozen=True)
+class PairedDifference:
+    """``metric(method) - metric(reference)`` on each log both were run on (within one ``label``), and its
+    statistics over those logs.
+
+    ``differences`` are per log, in run order (logs where either value is undefined are left out and
+    counted in ``undefined``); ``mean`` is their mean, ``standard_error`` the sample standard deviation over
+    sqrt(n), ``interval`` the two-sided 95 % Student-t interval of the mean, ``p_value`` the two-sided paired
+    t-test's (``scipy.stats.ttest_rel``); the last three are NaN for fewer than two logs, and ``p_value``
+    also when every difference is the same. ``wins``/``losses``/``ties`` count the logs where the
+    difference is positive, negative or zero (for error-like metrics a positive difference is worse).
+    """
+
+    label: str | None
+    method: str
+    reference: str
+    metric: str
+    differences: tuple[float, ...]
+    undefined: int
+    mean: float
+    standard_error: float
+    interval: tuple[float, float]
+    p_value: float
+    wins: int
+    losses: int
+    ties: int
+
+
+@dataclass(frozen=True)
 class ComparisonResult:
     """Every run (in job order) and the aggregates per group (per method, or per (label, method))."""
 
@@ -252,9 +286,15 @@ class ComparisonResult:
                 return entry
         raise KeyError(f"no summary for method {method!r}" + (f" and label {label!r}" if label else ""))
 
-    def to_dict(self, include_evaluation: bool = False) -> dict:
+    def paired(self, reference: str, metrics: Sequence[str] = ("mota",)) -> tuple[PairedDifference, ...]:
+        """:func:`paired_differences` of every other method against ``reference``."""
+        return paired_differences(self.runs, reference, metrics, self.group_by)
+
+    def to_dict(
+        self, include_evaluation: bool = False, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)
+    ) -> dict:
         """Strict JSON (non-finite numbers become None). ``include_evaluation`` adds each run's full
-        evaluation (without its series)."""
+        evaluation (without its series); ``reference`` adds the :meth:`paired` differences against it."""
         runs = []
         for entry in self.runs:
             item = {
@@ -282,25 +322,27 @@ class ComparisonResult:
             }
             for s in self.summaries
         ]
-        return _jsonable(
-            {
-                "group_by": list(self.group_by),
-                "jobs": self.jobs,
-                "methods": list(self.methods),
-                "logs": list(self.logs),
-                "nees_bound": NEES_BOUND,
-                "summaries": summaries,
-                "runs": runs,
-            }
-        )
+        data = {
+            "group_by": list(self.group_by),
+            "jobs": self.jobs,
+            "methods": list(self.methods),
+            "logs": list(self.logs),
+            "nees_bound": NEES_BOUND,
+            "summaries": summaries,
+            "runs": runs,
+        }
+        if reference is not None:
+            data["paired"] = [asdict(d) for d in self.paired(reference, paired_metrics)]
+        return _jsonable(data)
 
-    def format_table(self) -> str:
-        """A readable text report: the aggregates (mean, and median over more than one run), then every run."""
-        return _report(self, markdown=False)
+    def format_table(self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)) -> str:
+        """A readable text report: the aggregates (mean, and median over more than one run), with
+        ``reference`` the paired differences against it (:meth:`paired`), then every run."""
+        return _report(self, markdown=False, reference=reference, paired_metrics=paired_metrics)
 
-    def to_markdown(self) -> str:
+    def to_markdown(self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)) -> str:
         """The same report as :meth:`format_table`, as Markdown tables."""
-        return _report(self, markdown=True)
+        return _report(self, markdown=True, reference=reference, paired_metrics=paired_metrics)
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -464,6 +506,71 @@ def summarise(runs: Sequence[RunResult], group_by: Sequence[str] = ("method",)) 
     return tuple(summaries)
 
 
+def paired_differences(
+    runs: Sequence[RunResult],
+    reference: str,
+    metrics: Sequence[str] = ("mota",),
+    group_by: Sequence[str] = ("method",),
+) -> tuple[PairedDifference, ...]:
+    """Each method against ``reference``, log by log, for each of ``metrics`` (:class:`RunMetrics` fields):
+    one :class:`PairedDifference` per group (``group_by`` as in :func:`summarise`) and metric, in the order
+    they first appear in ``runs``. A run is paired with the reference's run of the same log and label.
+
+    Raises:
+        ValueError: an unknown metric, or ``reference`` was not run.
+    """
+    from scipy import stats  # here, not at the top: workers import this module before their thread limits
+
+    known = {item.name for item in fields(RunMetrics)}
+    unknown = [m for m in metrics if m not in known]
+    if unknown:
+        raise ValueError(f"unknown metric(s) {', '.join(unknown)}; choose from {', '.join(sorted(known))}")
+    if not any(r.method == reference for r in runs):
+        methods = ", ".join(dict.fromkeys(r.method for r in runs))
+        raise ValueError(f"reference method {reference!r} was not run (methods: {methods})")
+    by_label = "label" in group_by
+    baseline = {(r.label, r.log): r for r in runs if r.method == reference}
+    groups: dict[tuple[str | None, str], list[RunResult]] = {}
+    for run in runs:
+        if run.method != reference and (run.label, run.log) in baseline:
+            groups.setdefault((run.label if by_label else None, run.method), []).append(run)
+    result = []
+    for (label, method), members in groups.items():
+        for metric in metrics:
+            pairs = [(getattr(r.metrics, metric), getattr(baseline[(r.label, r.log)].metrics, metric)) for r in members]
+            defined = [(float(a), float(b)) for a, b in pairs if math.isfinite(a) and math.isfinite(b)]
+            differences = [a - b for a, b in defined]
+            n = len(differences)
+            mean = _mean(differences) if n else float("nan")
+            standard_error = p_value = float("nan")
+            interval = (float("nan"), float("nan"))
+            if n >= 2:
+                standard_error = statistics.stdev(differences) / math.sqrt(n)
+                half = float(stats.t.ppf(0.975, n - 1)) * standard_error
+                interval = (mean - half, mean + half)
+                if standard_error > 0:
+                    values, references = zip(*defined, strict=True)
+                    p_value = float(stats.ttest_rel(values, references).pvalue)
+            result.append(
+                PairedDifference(
+                    label=label,
+                    method=method,
+                    reference=reference,
+                    metric=metric,
+                    differences=tuple(differences),
+                    undefined=len(pairs) - n,
+                    mean=mean,
+                    standard_error=standard_error,
+                    interval=interval,
+                    p_value=p_value,
+                    wins=sum(d > 0 for d in differences),
+                    losses=sum(d < 0 for d in differences),
+                    ties=sum(d == 0 for d in differences),
+                )
+            )
+    return tuple(result)
+
+
 def compare(
     logs: Sequence[str | Path],
     methods: Sequence[str],
@@ -580,7 +687,13 @@ def _group_name(summary: GroupSummary) -> list[str]:
     return [summary.method] if summary.label is None else [summary.label, summary.method]
 
 
-def _report(result: ComparisonResult, markdown: bool) -> str:
+def _signed(value: float) -> str:
+    return "-" if math.isnan(value) else f"{value:+.4f}"
+
+
+def _report(
+    result: ComparisonResult, markdown: bool, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)
+) -> str:
     table = _markdown_table if markdown else _text_table
     by_label = "label" in result.group_by
     key_header = ["label", "method"] if by_label else ["method"]
@@ -611,6 +724,29 @@ def _report(result: ComparisonResult, markdown: bool) -> str:
                 for s in result.summaries
             ]
             lines += table(header, rows, len(key_header))
+    if reference is not None:
+        heading(f"Paired differences against {reference}, log by log")
+        lines.append(
+            f"Per log, the method's value minus {reference}'s; mean, its standard error, 95 % t interval, "
+            "logs where it is above / below / equal, and the paired t-test's two-sided p."
+        )
+        if markdown:
+            lines.append("")
+        header = [*key_header, "metric", "logs", "mean diff", "std err", "95 % interval", "above/below/equal", "p"]
+        rows = [
+            [
+                *([d.label, d.method] if by_label else [d.method]),
+                METRIC_LABELS[d.metric],
+                str(len(d.differences)),
+                _signed(d.mean),
+                "-" if math.isnan(d.standard_error) else f"{d.standard_error:.4f}",
+                "-" if math.isnan(d.interval[0]) else f"[{_signed(d.interval[0])}, {_signed(d.interval[1])}]",
+                f"{d.wins}/{d.losses}/{d.ties}",
+                "-" if math.isnan(d.p_value) else f"{d.p_value:.2f}",
+            ]
+            for d in result.paired(reference, paired_metrics)
+        ]
+        lines += table(header, rows, len(key_header))
     for title, columns in sections:
         heading(f"{title}: per run")
         rows = []

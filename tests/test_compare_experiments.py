@@ -11,7 +11,16 @@ import pytest
 
 from motlee_graph.cli import main
 from motlee_graph.evaluation import evaluate
-from motlee_graph.experiments import RunFailed, RunMetrics, RunSpec, compare, run_jobs, summarise, sweep
+from motlee_graph.experiments import (
+    RunFailed,
+    RunMetrics,
+    RunSpec,
+    compare,
+    paired_differences,
+    run_jobs,
+    summarise,
+    sweep,
+)
 from motlee_graph.visualization import plots
 
 METHODS = ("none", "arun")
@@ -125,11 +134,58 @@ def test_reports(serial):
     assert data["runs"][0]["evaluation"]["tracking"]["team"]["mota"] == serial.runs[0].metrics.mota
 
 
+def test_paired_differences_are_per_log_and_their_statistics(serial):
+    """arun minus none on the two logs: the mean, and for n = 2 the closed forms of the t statistics (one
+    degree of freedom: the t distribution is Cauchy's, t_0.975 = tan(0.475 pi), p = 1 - 2 atan(|t|) / pi)."""
+    (mota, idf1) = paired_differences(serial.runs, "none", ("mota", "idf1"))
+    none = {r.log: r.metrics for r in serial.runs if r.method == "none"}
+    expected = [r.metrics.mota - none[r.log].mota for r in serial.runs if r.method == "arun"]
+    assert (mota.method, mota.reference, mota.metric, mota.label, mota.undefined) == ("arun", "none", "mota", None, 0)
+    assert mota.differences == pytest.approx(expected)
+    signs = [(d > 0) - (d < 0) for d in expected]
+    assert (mota.wins, mota.losses, mota.ties) == (signs.count(1), signs.count(-1), signs.count(0))
+    assert expected[0] != expected[1]  # else the statistics below are undefined
+    assert mota.mean == pytest.approx(sum(expected) / 2)
+    error = abs(expected[0] - expected[1]) / 2
+    assert mota.standard_error == pytest.approx(error)
+    half = math.tan(0.475 * math.pi) * error
+    assert mota.interval == pytest.approx((mota.mean - half, mota.mean + half))
+    assert mota.p_value == pytest.approx(1 - 2 * math.atan(abs(mota.mean) / error) / math.pi)
+    first = serial.run(serial.logs[0], "arun").metrics.idf1 - none[serial.logs[0]].idf1
+    assert idf1.metric == "idf1" and idf1.differences[0] == pytest.approx(first)
+    (nees,) = paired_differences(serial.runs, "none", ("nees_mean",))
+    assert nees.undefined == 2 and nees.differences == () and math.isnan(nees.mean)  # none has no covariance
+    assert serial.paired("arun")[0].differences == pytest.approx([-d for d in expected])
+
+
+def test_paired_differences_reject_what_was_not_run(serial):
+    with pytest.raises(ValueError, match="reference method 'graph' was not run"):
+        paired_differences(serial.runs, "graph")
+    with pytest.raises(ValueError, match=r"unknown metric.*bogus"):
+        paired_differences(serial.runs, "none", ("mota", "bogus"))
+
+
+def test_reports_carry_the_paired_section_when_asked(serial):
+    heading = "Paired differences against none, log by log"
+    assert heading not in serial.to_markdown()
+    markdown = serial.to_markdown(reference="none")
+    header, _, row = _markdown_rows(markdown, heading)
+    assert header[:4] == ["method", "metric", "logs", "mean diff"]
+    (difference,) = serial.paired("none")
+    assert row[:3] == ["arun", "MOTA", "2"] and float(row[3]) == pytest.approx(difference.mean, abs=5e-5)
+    assert row[6] == f"{difference.wins}/{difference.losses}/{difference.ties}"
+    assert heading in serial.format_table(reference="none")
+    data = serial.to_dict(reference="none")
+    json.dumps(data, allow_nan=False)
+    assert data["paired"][0]["mean"] == pytest.approx(difference.mean)
+
+
 def _markdown_rows(markdown: str, heading: str) -> list[list[str]]:
     lines = markdown.splitlines()
     start = lines.index(f"## {heading}")
+    start = next(n for n in range(start + 1, len(lines)) if lines[n].startswith("|"))  # past any prose
     rows = []
-    for line in lines[start + 2 :]:
+    for line in lines[start:]:
         if not line.startswith("|"):
             break
         rows.append([cell.strip() for cell in line.strip("|").split("|")])
@@ -158,6 +214,21 @@ def test_cli_writes_markdown_and_json(logs, serial, tmp_path, capsys):
     assert all(set(cell) <= set("-:") for cell in rule)
     assert [row[0] for row in body] == list(METHODS)
     assert float(body[1][2]) == pytest.approx(serial.summary("arun").mean.mota, abs=5e-4)
+    assert data["paired"][0]["method"] == "none" and data["paired"][0]["reference"] == "arun"  # the default
+    assert "Paired differences against arun" in printed
+
+
+def test_cli_paired_options(logs, capsys):
+    base = ["compare", logs[0], "--methods", "none,arun", "--jobs", "1", "--quiet"]
+    assert main([*base, "--reference", "none", "--paired-metrics", "mota,idf1"]) == 0
+    printed = capsys.readouterr().out
+    assert "Paired differences against none" in printed and "| IDF1 " not in printed  # text table
+    assert main([*base, "--no-paired"]) == 0
+    assert "Paired differences" not in capsys.readouterr().out
+    assert main([*base, "--reference", "graph"]) == 2
+    assert "--reference graph is not among --methods none,arun" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main([*base, "--paired-metrics", "mota,bogus"])
 
 
 def test_cli_rejects_unknown_methods(logs):

@@ -1,5 +1,6 @@
-"""``motlee-graph compare LOG [LOG...] --methods graph,arun,none,groundtruth [--markdown FILE] [--json FILE]
-[--jobs N] [--config FILE]``: replay and score every method on every log, and aggregate per method."""
+"""``motlee-graph compare LOG [LOG...] --methods graph,arun,none,groundtruth [--reference arun]
+[--paired-metrics mota] [--markdown FILE] [--json FILE] [--jobs N] [--config FILE]``: replay and score every
+method on every log, aggregate per method, and compare each method with a reference log by log."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from pathlib import Path
 from ..replay import METHODS
 
 DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
+DEFAULT_REFERENCE = "arun"
 
 
 def _methods(text: str) -> list[str]:
@@ -21,6 +23,19 @@ def _methods(text: str) -> list[str]:
             f"unknown method(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(METHODS)}"
         )
     return list(dict.fromkeys(methods))
+
+
+def _metrics(text: str) -> list[str]:
+    from ..experiments import RunMetrics
+
+    known = list(RunMetrics.__dataclass_fields__)
+    metrics = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in metrics if m not in known]
+    if unknown or not metrics:
+        raise argparse.ArgumentTypeError(
+            f"unknown metric(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(known)}"
+        )
+    return list(dict.fromkeys(metrics))
 
 
 def _jobs(text: str) -> int:
@@ -38,7 +53,9 @@ def register(subparsers) -> None:
             "Replay every (log, method) pair, score it with the log spec's scoring protocol, and report per run "
             "and per method (mean and median over the logs): team MOTA, IDF1, MOTP, FP, FN, IDSW, 10 s window "
             "MOTA mean/min, alignment median/p95 translation and heading errors, NEES mean and fraction under "
-            "7.815, replay wall time. Runs go in parallel across processes; the numbers do not depend on --jobs."
+            "7.815, replay wall time; then each method against a reference method, log by log (mean difference, "
+            "standard error, 95 % interval, logs above/below, paired t-test). Runs go in parallel across "
+            "processes; the numbers do not depend on --jobs."
         ),
     )
     parser.add_argument("logs", nargs="+", metavar="LOG", help="input logs with ground truth (LOG.mcap)")
@@ -47,6 +64,19 @@ def register(subparsers) -> None:
         type=_methods,
         default=list(DEFAULT_METHODS),
         help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)}; any of {','.join(METHODS)})",
+    )
+    parser.add_argument(
+        "--reference",
+        choices=METHODS,
+        help=f"method the others are compared with log by log (default {DEFAULT_REFERENCE} when it is run)",
+    )
+    parser.add_argument("--no-paired", action="store_true", help="leave the paired differences out")
+    parser.add_argument(
+        "--paired-metrics",
+        type=_metrics,
+        default=["mota"],
+        metavar="METRICS",
+        help="comma-separated metrics of the paired differences (default mota; e.g. mota,idf1,translation_median)",
     )
     parser.add_argument("--config", help="YAML config for every run (defaults otherwise)")
     parser.add_argument("--jobs", type=_jobs, metavar="N", help="parallel runs (default: number of CPUs; 1 = serial)")
@@ -62,6 +92,18 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..experiments import RunFailed, compare
 
+    reference = args.reference
+    if reference is not None and reference not in args.methods:
+        print(
+            f"motlee-graph compare: --reference {reference} is not among --methods {','.join(args.methods)}",
+            file=sys.stderr,
+        )
+        return 2
+    if reference is None and DEFAULT_REFERENCE in args.methods and len(args.methods) > 1:
+        reference = DEFAULT_REFERENCE
+    if args.no_paired:
+        reference = None
+    report = {"reference": reference, "paired_metrics": args.paired_metrics}
     try:
         result = compare(
             args.logs, args.methods, config=args.config, jobs=args.jobs, progress=not args.quiet, out_dir=args.out_dir
@@ -69,15 +111,16 @@ def run(args: argparse.Namespace) -> int:
     except RunFailed as error:
         print(f"motlee-graph compare: {error}", file=sys.stderr)
         return 1
-    print(result.format_table(), end="")
+    print(result.format_table(**report), end="")
     if args.markdown:
         path = Path(args.markdown)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(result.to_markdown())
+        path.write_text(result.to_markdown(**report))
         print(f"markdown -> {path}")
     if args.json:
         path = Path(args.json)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(result.to_dict(), indent=2, allow_nan=False) + "\n")
+        data = result.to_dict(reference=report["reference"], paired_metrics=report["paired_metrics"])
+        path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
         print(f"json -> {path}")
     return 0
