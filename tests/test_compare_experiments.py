@@ -285,6 +285,18 @@ def test_series_plots(serial, tmp_path):
         assert data.startswith(PNG_MAGIC) and 1_000 < len(data) < 300_000, plot.__name__
 
 
+def test_paired_plot(serial, tmp_path):
+    (difference,) = serial.paired("none")
+    path = plots.plot_paired_differences([difference], tmp_path / "paired.png", names=["a", "b"])
+    data = path.read_bytes()
+    assert data.startswith(PNG_MAGIC) and 1_000 < len(data) < 300_000
+    (idf1,) = serial.paired("none", ("idf1",))
+    with pytest.raises(ValueError, match="one metric and one reference"):
+        plots.plot_paired_differences([difference, idf1], tmp_path / "mixed.png")
+    with pytest.raises(ValueError, match="no paired differences"):
+        plots.plot_paired_differences([], tmp_path / "empty.png")
+
+
 def test_nees_band():
     from scipy.stats import chi2
 

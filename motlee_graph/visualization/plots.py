@@ -9,7 +9,9 @@ Every function takes result objects and a path, writes a PNG there and returns t
 * time series per method (a ComparisonResult, runs, one :class:`~motlee_graph.evaluation.EvaluationResult`,
   a sequence of them, or a mapping name -> EvaluationResult): :func:`plot_window_mota` (team 10 s sliding
   MOTA), :func:`plot_alignment_errors` (heading and translation error over time),
-  :func:`plot_alignment_histogram`, :func:`plot_nees` (NEES with the chi-square 95 % bounds).
+  :func:`plot_alignment_histogram`, :func:`plot_nees` (NEES with the chi-square 95 % bounds);
+* paired comparisons (:class:`~motlee_graph.experiments.PairedDifference`): :func:`plot_paired_differences`
+  (each log's difference against the reference method, with the mean and its 95 % interval).
 
 From a ComparisonResult the time-series plots use one log's runs (``log``, default the first log), one line per
 method. Times are seconds since the log's first frame (the first window's end minus the window length, or the
@@ -343,5 +345,41 @@ def plot_nees(results, path, log: str | Path | None = None, average: int = 10, t
     ax.set_ylabel("NEES (3 dof)")
     ax.set_title(title or "alignment NEES" + ("" if plotted else " (no invertible covariances)"), fontsize=10)
     ax.grid(alpha=0.3, which="both")
+    ax.legend(fontsize=7)
+    return _save(figure, path)
+
+
+def plot_paired_differences(differences, path, names: list[str] | None = None, title: str | None = None) -> Path:
+    """Per-log differences against the reference (:class:`~motlee_graph.experiments.PairedDifference`, one
+    per method, same metric), as points per log, with each method's mean (solid) and its 95 % t interval
+    (shaded). ``names`` label the logs (default 0, 1, ...). Zero, the reference, is the dashed line."""
+    differences = list(differences)
+    if not differences:
+        raise ValueError("no paired differences to plot")
+    metrics = {d.metric for d in differences}
+    references = {d.reference for d in differences}
+    if len(metrics) != 1 or len(references) != 1:
+        raise ValueError(f"one metric and one reference per plot, got {sorted(metrics)} against {sorted(references)}")
+    (metric,), (reference,) = metrics, references
+    figure, axes = _figure()
+    ax = axes[0, 0]
+    ax.axhline(0.0, color="black", linestyle="--", linewidth=0.8, label=reference)
+    count = max(len(d.differences) for d in differences)
+    width = 0.8 / len(differences)
+    for index, difference in enumerate(differences):
+        color = _color(difference.method, index)
+        x = np.arange(len(difference.differences)) + (index - (len(differences) - 1) / 2) * width
+        ax.bar(x, difference.differences, width=width, color=color, alpha=0.7, label=difference.method)
+        if math.isfinite(difference.mean):
+            ax.axhline(difference.mean, color=color, linewidth=1.2)
+        low, high = difference.interval
+        if math.isfinite(low) and math.isfinite(high):
+            ax.axhspan(low, high, color=color, alpha=0.12, linewidth=0)
+    ax.set_xticks(np.arange(count))
+    ax.set_xticklabels(names if names is not None else [str(n) for n in range(count)], fontsize=7)
+    ax.set_xlabel("log")
+    ax.set_ylabel(f"{metric}: method - {reference}")
+    ax.set_title(title or f"{metric} against {reference}, log by log (mean, 95 % interval)", fontsize=10)
+    ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7)
     return _save(figure, path)
