@@ -75,6 +75,7 @@ def main() -> int:
         mota,
         figures / "mobile_seeds_paired.png",
         names=[str(seed) for seed in seeds],
+        xlabel="seed",
         title=f"Mobile, seeds {seeds.start}-{seeds.stop - 1}: team MOTA minus {REFERENCE}'s (mean, 95 % interval)",
     )
     print(result.format_table(**report))

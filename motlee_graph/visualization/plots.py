@@ -349,10 +349,14 @@ def plot_nees(results, path, log: str | Path | None = None, average: int = 10, t
     return _save(figure, path)
 
 
-def plot_paired_differences(differences, path, names: list[str] | None = None, title: str | None = None) -> Path:
+def plot_paired_differences(
+    differences, path, names: list[str] | None = None, title: str | None = None, xlabel: str = "log"
+) -> Path:
     """Per-log differences against the reference (:class:`~motlee_graph.experiments.PairedDifference`, one
-    per method, same metric), as points per log, with each method's mean (solid) and its 95 % t interval
+    per method, same metric), as bars per log, with each method's mean (solid) and its 95 % t interval
     (shaded). ``names`` label the logs (default 0, 1, ...). Zero, the reference, is the dashed line."""
+    from ..experiments import METRIC_LABELS
+
     differences = list(differences)
     if not differences:
         raise ValueError("no paired differences to plot")
@@ -377,8 +381,8 @@ def plot_paired_differences(differences, path, names: list[str] | None = None, t
             ax.axhspan(low, high, color=color, alpha=0.12, linewidth=0)
     ax.set_xticks(np.arange(count))
     ax.set_xticklabels(names if names is not None else [str(n) for n in range(count)], fontsize=7)
-    ax.set_xlabel("log")
-    ax.set_ylabel(f"{metric}: method - {reference}")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"{METRIC_LABELS.get(metric, metric)}: method - {reference}")
     ax.set_title(title or f"{metric} against {reference}, log by log (mean, 95 % interval)", fontsize=10)
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7)
