@@ -286,12 +286,18 @@ class ComparisonResult:
                 return entry
         raise KeyError(f"no summary for method {method!r}" + (f" and label {label!r}" if label else ""))
 
-    def paired(self, reference: str, metrics: Sequence[str] = ("mota",)) -> tuple[PairedDifference, ...]:
-        """:func:`paired_differences` of every other method against ``reference``."""
-        return paired_differences(self.runs, reference, metrics, self.group_by)
+    def paired(
+        self, reference: str, metrics: Sequence[str] = ("mota",), reference_kind: str = "method"
+    ) -> tuple[PairedDifference, ...]:
+        """:func:`paired_differences` of every other method (or label) against ``reference``."""
+        return paired_differences(self.runs, reference, metrics, self.group_by, reference_kind)
 
     def to_dict(
-        self, include_evaluation: bool = False, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)
+        self,
+        include_evaluation: bool = False,
+        reference: str | None = None,
+        paired_metrics: Sequence[str] = ("mota",),
+        reference_kind: str = "method",
     ) -> dict:
         """Strict JSON (non-finite numbers become None). ``include_evaluation`` adds each run's full
         evaluation (without its series); ``reference`` adds the :meth:`paired` differences against it."""
@@ -332,17 +338,21 @@ class ComparisonResult:
             "runs": runs,
         }
         if reference is not None:
-            data["paired"] = [asdict(d) for d in self.paired(reference, paired_metrics)]
+            data["paired"] = [asdict(d) for d in self.paired(reference, paired_metrics, reference_kind)]
         return _jsonable(data)
 
-    def format_table(self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)) -> str:
+    def format_table(
+        self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",), reference_kind: str = "method"
+    ) -> str:
         """A readable text report: the aggregates (mean, and median over more than one run), with
         ``reference`` the paired differences against it (:meth:`paired`), then every run."""
-        return _report(self, markdown=False, reference=reference, paired_metrics=paired_metrics)
+        return _report(self, False, reference, paired_metrics, reference_kind)
 
-    def to_markdown(self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)) -> str:
+    def to_markdown(
+        self, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",), reference_kind: str = "method"
+    ) -> str:
         """The same report as :meth:`format_table`, as Markdown tables."""
-        return _report(self, markdown=True, reference=reference, paired_metrics=paired_metrics)
+        return _report(self, True, reference, paired_metrics, reference_kind)
 
 
 # ---------------------------------------------------------------------------------------------- running
@@ -511,13 +521,20 @@ def paired_differences(
     reference: str,
     metrics: Sequence[str] = ("mota",),
     group_by: Sequence[str] = ("method",),
+    reference_kind: str = "method",
 ) -> tuple[PairedDifference, ...]:
-    """Each method against ``reference``, log by log, for each of ``metrics`` (:class:`RunMetrics` fields):
+    """Each group against ``reference``, log by log, for each of ``metrics`` (:class:`RunMetrics` fields):
     one :class:`PairedDifference` per group (``group_by`` as in :func:`summarise`) and metric, in the order
-    they first appear in ``runs``. A run is paired with the reference's run of the same log and label.
+    they first appear in ``runs``.
+
+    ``reference_kind`` "method": ``reference`` is a method, and a run is paired with that method's run of the
+    same log and label (methods compared within each label). "label": ``reference`` is a label (e.g. the
+    default configuration of an ablation), and a run of another label is paired with that label's run of the
+    same log, whatever its method.
 
     Raises:
-        ValueError: an unknown metric, or ``reference`` was not run.
+        ValueError: an unknown metric or kind, ``reference`` was not run, or a reference label has two runs
+            on one log.
     """
     from scipy import stats  # here, not at the top: workers import this module before their thread limits
 
@@ -525,19 +542,31 @@ def paired_differences(
     unknown = [m for m in metrics if m not in known]
     if unknown:
         raise ValueError(f"unknown metric(s) {', '.join(unknown)}; choose from {', '.join(sorted(known))}")
-    if not any(r.method == reference for r in runs):
-        methods = ", ".join(dict.fromkeys(r.method for r in runs))
-        raise ValueError(f"reference method {reference!r} was not run (methods: {methods})")
+    if reference_kind not in ("method", "label"):
+        raise ValueError(f"reference_kind must be 'method' or 'label', got {reference_kind!r}")
+    attribute = reference_kind
+    if not any(getattr(r, attribute) == reference for r in runs):
+        names = ", ".join(str(n) for n in dict.fromkeys(getattr(r, attribute) for r in runs))
+        raise ValueError(f"reference {attribute} {reference!r} was not run ({attribute}s: {names})")
+
+    def key(run: RunResult) -> tuple:
+        return (run.label, run.log) if attribute == "method" else (run.log,)
+
+    baseline: dict[tuple, RunResult] = {}
+    for run in runs:
+        if getattr(run, attribute) == reference:
+            if key(run) in baseline:
+                raise ValueError(f"reference label {reference!r} has two runs on {run.log}")
+            baseline[key(run)] = run
     by_label = "label" in group_by
-    baseline = {(r.label, r.log): r for r in runs if r.method == reference}
     groups: dict[tuple[str | None, str], list[RunResult]] = {}
     for run in runs:
-        if run.method != reference and (run.label, run.log) in baseline:
+        if getattr(run, attribute) != reference and key(run) in baseline:
             groups.setdefault((run.label if by_label else None, run.method), []).append(run)
     result = []
     for (label, method), members in groups.items():
         for metric in metrics:
-            pairs = [(getattr(r.metrics, metric), getattr(baseline[(r.label, r.log)].metrics, metric)) for r in members]
+            pairs = [(getattr(r.metrics, metric), getattr(baseline[key(r)].metrics, metric)) for r in members]
             defined = [(float(a), float(b)) for a, b in pairs if math.isfinite(a) and math.isfinite(b)]
             differences = [a - b for a, b in defined]
             n = len(differences)
@@ -692,7 +721,11 @@ def _signed(value: float) -> str:
 
 
 def _report(
-    result: ComparisonResult, markdown: bool, reference: str | None = None, paired_metrics: Sequence[str] = ("mota",)
+    result: ComparisonResult,
+    markdown: bool,
+    reference: str | None = None,
+    paired_metrics: Sequence[str] = ("mota",),
+    reference_kind: str = "method",
 ) -> str:
     table = _markdown_table if markdown else _text_table
     by_label = "label" in result.group_by
@@ -727,7 +760,7 @@ def _report(
     if reference is not None:
         heading(f"Paired differences against {reference}, log by log")
         lines.append(
-            f"Per log, the method's value minus {reference}'s; mean, its standard error, 95 % t interval, "
+            f"Per log, the value minus {reference}'s; mean, its standard error, 95 % t interval, "
             "logs where it is above / below / equal, and the paired t-test's two-sided p."
         )
         if markdown:
@@ -744,7 +777,7 @@ def _report(
                 f"{d.wins}/{d.losses}/{d.ties}",
                 "-" if math.isnan(d.p_value) else f"{d.p_value:.2f}",
             ]
-            for d in result.paired(reference, paired_metrics)
+            for d in result.paired(reference, paired_metrics, reference_kind)
         ]
         lines += table(header, rows, len(key_header))
     for title, columns in sections:

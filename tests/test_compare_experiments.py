@@ -269,6 +269,34 @@ def test_sweep_groups_by_label_and_method(logs, tmp_path):
         assert data.startswith(PNG_MAGIC) and 1_000 < len(data) < 300_000
 
 
+def test_paired_differences_against_a_label(logs):
+    """An ablation: each configuration against the default one, log by log, whatever the method."""
+    specs = [
+        RunSpec(label, log, method, config)
+        for label, method, config in (
+            ("default", "arun", None),
+            ("no gate", "arun", {"alignment": {"arun": {"reactive_gate": False}}}),
+            ("unaligned", "none", None),
+        )
+        for log in logs
+    ]
+    result = sweep(specs, jobs=1)
+    gate, unaligned = result.paired("default", ("mota",), reference_kind="label")
+    assert (gate.label, gate.method, unaligned.label, unaligned.method) == ("no gate", "arun", "unaligned", "none")
+    by_run = {(r.label, r.log): r.metrics.mota for r in result.runs}
+    for difference in (gate, unaligned):
+        expected = [by_run[(difference.label, log)] - by_run[("default", log)] for log in logs]
+        assert difference.reference == "default" and difference.differences == pytest.approx(expected)
+    assert "Paired differences against default" in result.to_markdown("default", reference_kind="label")
+    with pytest.raises(ValueError, match="reference label 'bogus' was not run"):
+        result.paired("bogus", reference_kind="label")
+    with pytest.raises(ValueError, match="reference_kind"):
+        result.paired("default", reference_kind="config")
+    doubled = sweep([RunSpec("default", logs[0], "none"), RunSpec("default", logs[0], "arun")], jobs=1)
+    with pytest.raises(ValueError, match="two runs on"):
+        doubled.paired("default", reference_kind="label")
+
+
 def test_series_plots(serial, tmp_path):
     evaluation = serial.runs[1].evaluation
     cases = [
