@@ -21,7 +21,7 @@ import json
 import tempfile
 from pathlib import Path
 
-from frontends.simulator import simulate
+from frontends.simulator import simulate_seeds
 from motlee_graph.experiments import compare
 from motlee_graph.visualization.plots import plot_paired_differences
 
@@ -29,18 +29,6 @@ ROOT = Path(__file__).resolve().parent.parent
 METHODS = ("arun", "graph", "groundtruth")
 REFERENCE = "arun"
 PAIRED = ("mota", "idf1", "translation_median", "heading_median_deg", "nees_mean")
-
-
-def _logs(directory: Path, seeds: range) -> list[Path]:
-    """The seeds' logs in ``directory``, simulating the ones that are not there yet."""
-    paths = []
-    for seed in seeds:
-        path = directory / f"mobile_{seed}.mcap"
-        if not path.exists():
-            print(f"  simulating seed {seed} -> {path}", flush=True)
-            simulate("mobile", seed, path, validate=False)
-        paths.append(path)
-    return paths
 
 
 def main() -> int:
@@ -63,7 +51,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         directory = args.log_dir or Path(tmp)
         directory.mkdir(parents=True, exist_ok=True)
-        logs = _logs(directory, seeds)
+        logs = simulate_seeds("mobile", len(seeds), directory, first=seeds.start, reuse=True)
         result = compare(logs, METHODS, jobs=args.jobs, progress=True)
 
     report = {"reference": REFERENCE, "paired_metrics": PAIRED}

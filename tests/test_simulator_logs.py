@@ -247,3 +247,19 @@ def test_simulate_seeds_writes_one_log_per_seed_identical_to_simulate(tmp_path):
     assert paths[0].read_bytes() != paths[1].read_bytes()
     with pytest.raises(ValueError, match="seeds must be >= 1"):
         simulate_seeds("mobile", 0, tmp_path)
+    with pytest.raises(ValueError, match="first must be >= 0"):
+        simulate_seeds("mobile", 1, tmp_path, first=-1)
+
+
+def test_simulate_seeds_from_a_first_seed_reuses_what_is_there(tmp_path):
+    from frontends.simulator import simulate_seeds
+
+    directory = tmp_path / "logs"
+    (first,) = simulate_seeds("mobile", 1, directory, duration=3.0, first=1)
+    assert first.name == "mobile_1.mcap"
+    first.write_bytes(b"kept")  # a stand-in: reused, so never read or rewritten
+    again = simulate_seeds("mobile", 2, directory, duration=3.0, first=1, reuse=True)
+    assert [p.name for p in again] == ["mobile_1.mcap", "mobile_2.mcap"]
+    assert again[0].read_bytes() == b"kept" and again[1].stat().st_size > 1000
+    simulate_seeds("mobile", 1, directory, duration=3.0, first=1)  # without reuse: simulated again
+    assert again[0].read_bytes() != b"kept"

@@ -367,14 +367,27 @@ def simulate(
     return result
 
 
-def simulate_seeds(preset: str, seeds: int, directory: str | Path, *, duration: float | None = None) -> list[Path]:
-    """Logs of ``preset`` for seeds 0 .. seeds-1, written to ``directory/<preset>_<seed>.mcap`` (unvalidated:
-    the simulator's own output), e.g. for experiments over several recordings."""
+def simulate_seeds(
+    preset: str,
+    seeds: int,
+    directory: str | Path,
+    *,
+    duration: float | None = None,
+    first: int = 0,
+    reuse: bool = False,
+) -> list[Path]:
+    """Logs of ``preset`` for seeds ``first`` .. ``first + seeds - 1``, written to
+    ``directory/<preset>_<seed>.mcap`` (unvalidated: the simulator's own output), e.g. for experiments over
+    several recordings. With ``reuse``, a log already there under that name is kept, not simulated again
+    (the simulator is deterministic in the seed, so only a log of another ``duration`` would differ)."""
     if seeds < 1:
         raise ValueError(f"seeds must be >= 1, got {seeds}")
+    if first < 0:
+        raise ValueError(f"first must be >= 0, got {first}")
     paths = []
-    for seed in range(seeds):
+    for seed in range(first, first + seeds):
         path = Path(directory) / f"{preset}_{seed}.mcap"
-        simulate(preset, seed, path, duration=duration, validate=False)
+        if not (reuse and path.exists()):
+            simulate(preset, seed, path, duration=duration, validate=False)
         paths.append(path)
     return paths
