@@ -15,27 +15,25 @@ DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
 DEFAULT_REFERENCE = "arun"
 
 
-def _methods(text: str) -> list[str]:
-    methods = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in methods if m not in METHODS]
-    if unknown or not methods:
+def _choices(text: str, known, what: str) -> list[str]:
+    """A comma-separated list of names from ``known``, without repeats, in the order given."""
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in names if m not in known]
+    if unknown or not names:
         raise argparse.ArgumentTypeError(
-            f"unknown method(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(METHODS)}"
+            f"unknown {what}(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(known)}"
         )
-    return list(dict.fromkeys(methods))
+    return list(dict.fromkeys(names))
+
+
+def _methods(text: str) -> list[str]:
+    return _choices(text, METHODS, "method")
 
 
 def _metrics(text: str) -> list[str]:
     from ..experiments import RunMetrics
 
-    known = list(RunMetrics.__dataclass_fields__)
-    metrics = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in metrics if m not in known]
-    if unknown or not metrics:
-        raise argparse.ArgumentTypeError(
-            f"unknown metric(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(known)}"
-        )
-    return list(dict.fromkeys(metrics))
+    return _choices(text, list(RunMetrics.__dataclass_fields__), "metric")
 
 
 def _jobs(text: str) -> int:
