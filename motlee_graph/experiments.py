@@ -3,9 +3,9 @@
 * :func:`compare` replays every method on every log and aggregates per method over the logs.
 * :func:`sweep` runs a general list of :class:`RunSpec` jobs (label, log, method, config, parameters), e.g. the
   static experiment (several logs per initial-alignment error sigma_t), and aggregates per (label, method).
-* :func:`paired_differences` compares each method with a reference method log by log (mean difference, its
-  standard error and 95 % interval, wins and losses, paired t-test): on a handful of recordings, per-log
-  differences between methods vary far more than their means do, and the pairing removes what the logs share.
+* :func:`paired_differences` compares each method (or configuration label) with a reference log by log (mean
+  difference, its standard error and 95 % interval, wins and losses, paired t-test): scores vary far more
+  from log to log than between methods, and pairing the runs of one log removes what the methods share.
 * :func:`run_jobs` is the engine under both: each job is replayed with :func:`motlee_graph.replay.replay`
   (output to a temporary or given directory) and scored with :func:`motlee_graph.evaluation.evaluate`.
 
