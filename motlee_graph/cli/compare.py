@@ -7,8 +7,10 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import fields
 from pathlib import Path
 
+from ..experiments import RunMetrics
 from ..replay import METHODS
 
 DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
@@ -31,9 +33,7 @@ def _methods(text: str) -> list[str]:
 
 
 def _metrics(text: str) -> list[str]:
-    from ..experiments import RunMetrics
-
-    return _choices(text, list(RunMetrics.__dataclass_fields__), "metric")
+    return _choices(text, [item.name for item in fields(RunMetrics)], "metric")
 
 
 def _jobs(text: str) -> int:

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..evaluation import NEES_BOUND, EvaluationResult
+from ..experiments import METRIC_LABELS
 
 __all__ = [
     "METHOD_COLORS",
@@ -355,8 +356,6 @@ def plot_paired_differences(
     """Per-log differences against the reference (:class:`~motlee_graph.experiments.PairedDifference`, one
     per method, same metric), as bars per log, with each method's mean (solid) and its 95 % t interval
     (shaded). ``names`` label the logs (default 0, 1, ...). Zero, the reference, is the dashed line."""
-    from ..experiments import METRIC_LABELS
-
     differences = list(differences)
     if not differences:
         raise ValueError("no paired differences to plot")
