@@ -42,6 +42,11 @@ class TrackerConfig:
     """Standard deviation [m/s] of each velocity component of a new track."""
     gate_probability: float = 0.999
     """Local data association gate: admit a measurement-track pair when d^2 <= chi2.ppf(p, 2)."""
+    association_cost: Literal["likelihood", "mahalanobis"] = "likelihood"
+    """How the local association ranks the detection-track pairs inside the gate: "likelihood" by
+    d^2 + ln det S (twice the negative log-likelihood of the innovation, up to a constant), "mahalanobis" by
+    d^2 alone, which favours the more uncertain of two tracks. Re-identification of lost tracks always
+    ranks by likelihood."""
     track_gate_probability: float = 0.999
     """Track-to-track association gate (positions, 2 dof) for mapping neighbours' track ids."""
     merge_distance: float = 0.3
@@ -162,6 +167,10 @@ class ArunConfig:
     """[deg]"""
     period: float = 1.0
     """Realign every this many seconds (the paper: 1 Hz, when maps arrive)."""
+    alignment_error: Literal["white", "bias"] = "white"
+    """How the tracker treats the error of T_i^j: "white" is the paper's eqs. 2-3 (K Sigma K^T added to every
+    measurement's covariance, as if each frame's error were new); "bias" keeps it as one error common to all
+    of this neighbour's measurements over time (see :class:`GraphConfig`'s ``alignment_error``)."""
 
     def __post_init__(self):
         require(self.tau_eta >= 1, "tau_eta", "must be >= 1")
@@ -293,6 +302,14 @@ class GraphConfig:
     association-free evidence or its translation uncertainty is below this (see GraphAligner)."""
     feed_covariance: bool = True
     """Feed the marginal Sigma_i^j back into the tracker's tail-to-tail transforms (off: graph-nocov)."""
+    alignment_error: Literal["bias", "white"] = "bias"
+    """How the tracker treats the error xi of T_i^j. "bias": xi changes slowly (the smoother's random walk),
+    so it is one error shared by every measurement of this neighbour over time, not noise drawn anew each
+    frame. The tracker fuses with the rest of the noise and carries xi as a consider parameter: each track
+    keeps its sensitivity to it, and its covariance P + S S^T for association. White noise of the same
+    size is averaged away frame after frame: the track then looks surer of its position than it is, and
+    less sure of its velocity. "white": the paper's eqs. 2-3 (K Sigma K^T added to every measurement's
+    covariance)."""
 
     def __post_init__(self):
         require(self.period > 0, "period", "must be > 0")

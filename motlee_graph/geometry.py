@@ -29,6 +29,7 @@ __all__ = [
     "adjoint",
     "angle_wrap",
     "compose_covariance",
+    "covariance_sqrt",
     "landmark_drift_jacobian",
     "left_to_right_covariance",
     "local_frame_drift",
@@ -94,6 +95,15 @@ def nearest_spd(matrix: np.ndarray, floor: float = 0.0) -> np.ndarray:
     values, vectors = np.linalg.eigh(sym)
     values = np.maximum(values, floor)
     return symmetrize((vectors * values[..., None, :]) @ np.swapaxes(vectors, -1, -2))
+
+
+def covariance_sqrt(covariance: np.ndarray) -> np.ndarray:
+    """The symmetric square root L of a covariance, ``L L^T = L^2 = Sigma`` (the spectrum clipped at 0).
+
+    Unlike a Cholesky factor it is defined for a singular Sigma and varies smoothly with it.
+    """
+    values, vectors = np.linalg.eigh(symmetrize(np.asarray(covariance, dtype=float)))
+    return symmetrize((vectors * np.sqrt(np.maximum(values, 0.0))[..., None, :]) @ np.swapaxes(vectors, -1, -2))
 
 
 def right_to_left_covariance(pose: gtsam.Pose2, covariance: np.ndarray) -> np.ndarray:

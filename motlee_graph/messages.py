@@ -49,9 +49,16 @@ class TrackExchange:
     * ``coupled`` (N,), or None for all: rows the receiver may associate and fuse. The sender leaves out rows
       where its alignment is too uncertain (see ``AlignmentEstimate.coupling_sigma``); their measurements
       still serve frame alignment.
+    * ``bias_loadings`` (N, 2, 3), or None: how the alignment error enters each measurement when the sender
+      treats it as a *bias* (``alignment_error: bias``). With ``xi ~ N(0, Sigma_i^j)`` the error of the
+      sender's T_i^j and ``Sigma_i^j = L L^T``, ``xi = L u`` with ``u ~ N(0, I_3)`` common to every
+      measurement of this sender, and the measurement's alignment error is ``Lambda u`` with
+      ``Lambda = K L``, K the 2x3 tail-to-tail Jacobian. The information form then holds the rest of the
+      noise only, ``R~_j = J R~_i J^T``. None (the paper's eqs. 2-3, ``alignment_error: white``): the
+      information form holds ``R~_j = J R~_i J^T + K Sigma_i^j K^T``. Zero where not observed.
 
     The alignment uncertainty Sigma_i^j enters ``covariances`` on the position and velocity blocks (the
-    heading error rotates the velocity too).
+    heading error rotates the velocity too), either way.
     """
 
     sender: str
@@ -70,9 +77,12 @@ class TrackExchange:
     staleness: np.ndarray = field(repr=False)
     odometry: Pose | None = None
     coupled: np.ndarray | None = field(default=None, repr=False)
+    bias_loadings: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
         n = len(self.ids)
+        if self.bias_loadings is not None:
+            object.__setattr__(self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3)))
         if self.coupled is not None:
             coupled = np.array(self.coupled, dtype=bool).reshape(n)
             coupled.setflags(write=False)

@@ -1,4 +1,4 @@
-"""The wire format: robot-to-robot messages (:mod:`motlee_graph.messages`) as compact bytes, version 1.
+"""The wire format: robot-to-robot messages (:mod:`motlee_graph.messages`) as compact bytes, version 2.
 
 ``encode_message(msg) -> bytes`` and ``decode_message(data) -> msg`` for :class:`TrackExchange`,
 :class:`MapShare` (with its :class:`LandmarkEntry` rows) and :class:`Hello`. Floats travel as IEEE-754
@@ -10,7 +10,7 @@ Layout (all integers and floats little-endian)
 Header, 8 bytes::
 
     magic   2 bytes  b"MG"
-    version u8       WIRE_VERSION (1)
+    version u8       WIRE_VERSION (2; version 1 is still read)
     type    u8       1 TrackExchange, 2 MapShare, 3 Hello
     length  u32      number of body bytes that follow (the payload is exactly 8 + length bytes)
 
@@ -31,13 +31,15 @@ TrackExchange body::
     f64 states[n*4], f64 covariances[n*10 | n*16]
     then for the m measured rows (observed, in row order; every row when flag 8 is set):
     f64 info_vectors[m*2], info_matrices[m*3 | m*4], measurements[m*2], measurement_covariances[m*3 | m*4]
+    with flag 64: f64 bias_loadings[m*6] (each 2x3 matrix row by row)
 
     flags: 1 covariances in full, 2 info_matrices in full, 4 measurement_covariances in full,
            8 measurement fields for every row (set only when an unobserved row is not canonical),
-           16 the sender's odometry pose follows, 32 some rows are not coupled
+           16 the sender's odometry pose follows, 32 some rows are not coupled,
+           64 bias loadings follow (version 2 only)
 
 Rows that were not measured are not sent: they decode to the canonical "not observed" values of
-:class:`~motlee_graph.messages.TrackExchange` (zero information, NaN measurement, zero covariance).
+:class:`~motlee_graph.messages.TrackExchange` (zero information, NaN measurement, zero covariance and bias loading).
 
 MapShare body::
 
@@ -59,8 +61,9 @@ where: magic, version, type, the length field, truncation and trailing bytes, UT
 ids, front-coding, bit padding, varint overflow, unknown flag bits, and non-finite numbers (only the
 measurements of unobserved rows may be NaN, and only when flag 8 sends them).
 
-Versioning: a decoder accepts only the versions it knows (:data:`SUPPORTED_VERSIONS`); a future change of
-layout must bump :data:`WIRE_VERSION` and keep decoding version 1.
+Versioning: a decoder accepts only the versions it knows (:data:`SUPPORTED_VERSIONS`); a change of layout
+bumps :data:`WIRE_VERSION` and keeps decoding the older versions. Version 2 added flag 64 (the bias
+loadings of a TrackExchange); a version 1 message is a version 2 message without it.
 """
 
 from __future__ import annotations
@@ -85,8 +88,8 @@ __all__ = [
 ]
 
 MAGIC = b"MG"
-WIRE_VERSION = 1
-SUPPORTED_VERSIONS = frozenset({1})
+WIRE_VERSION = 2
+SUPPORTED_VERSIONS = frozenset({1, 2})
 TYPE_TRACK_EXCHANGE = 1
 TYPE_MAP_SHARE = 2
 TYPE_HELLO = 3
@@ -103,7 +106,9 @@ _TX_MCOV_FULL = 4
 _TX_ALL_ROWS = 8
 _TX_ODOMETRY = 16
 _TX_COUPLED = 32
-_TX_FLAGS = _TX_COV_FULL | _TX_INFO_FULL | _TX_MCOV_FULL | _TX_ALL_ROWS | _TX_ODOMETRY | _TX_COUPLED
+_TX_BIAS = 64
+_TX_FLAGS_V1 = _TX_COV_FULL | _TX_INFO_FULL | _TX_MCOV_FULL | _TX_ALL_ROWS | _TX_ODOMETRY | _TX_COUPLED
+_TX_FLAGS = {1: _TX_FLAGS_V1, 2: _TX_FLAGS_V1 | _TX_BIAS}
 # MapShare flags
 _MS_ODOM_FULL = 1
 _MS_COV_FULL = 2
@@ -215,7 +220,9 @@ def _canonical_unobserved(message: TrackExchange, unobserved: np.ndarray) -> boo
     """Unobserved rows hold exactly zero information, NaN measurements and zero covariances."""
     if not unobserved.any():
         return True
-    zeros = (message.info_vectors, message.info_matrices, message.measurement_covariances)
+    zeros = [message.info_vectors, message.info_matrices, message.measurement_covariances]
+    if message.bias_loadings is not None:
+        zeros.append(message.bias_loadings)
     if any(np.ascontiguousarray(a[unobserved]).view(np.uint64).any() for a in zeros):
         return False
     return bool(np.all(np.ascontiguousarray(message.measurements[unobserved]).view(np.uint64) == _NAN_BITS))
@@ -239,6 +246,7 @@ def _encode_track_exchange(message: TrackExchange, w: _Writer) -> None:
     flags |= _TX_ALL_ROWS if all_rows else 0
     flags |= _TX_ODOMETRY if message.odometry is not None else 0
     flags |= _TX_COUPLED if message.coupled is not None else 0
+    flags |= _TX_BIAS if message.bias_loadings is not None else 0
     w.u8(flags)
     if message.odometry is not None:
         w.f64([message.odometry.x, message.odometry.y, message.odometry.theta])
@@ -258,6 +266,8 @@ def _encode_track_exchange(message: TrackExchange, w: _Writer) -> None:
     w.f64(_pack_matrices(message.info_matrices[rows], info_full))
     w.f64(message.measurements[rows])
     w.f64(_pack_matrices(message.measurement_covariances[rows], mcov_full))
+    if message.bias_loadings is not None:
+        w.f64(message.bias_loadings[rows])
 
 
 def _encode_map_share(message: MapShare, w: _Writer) -> None:
@@ -325,10 +335,11 @@ def encode_message(message) -> bytes:
 
 
 class _Reader:
-    def __init__(self, data: bytes, offset: int, kind: str):
+    def __init__(self, data: bytes, offset: int, kind: str, version: int = WIRE_VERSION):
         self.data = data
         self.offset = offset
         self.kind = kind
+        self.version = version
 
     def error(self, text: str) -> WireFormatError:
         return WireFormatError(f"{self.kind}: {text}")
@@ -433,7 +444,7 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
     receiver = r.string("receiver")
     stamp = float(r.f64(1, "stamp")[0])
     n = r.u32("track count")
-    flags = r.flags(_TX_FLAGS)
+    flags = r.flags(_TX_FLAGS[r.version])
     odometry = None
     if flags & _TX_ODOMETRY:
         x, y, theta = r.f64(3, "odometry")
@@ -455,6 +466,7 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
     info_matrices_m = r.matrices(m, 2, bool(flags & _TX_INFO_FULL), "info_matrices")
     measurements_m = r.f64(m * 2, "measurements", finite=not all_rows).reshape(m, 2)
     measurement_covariances_m = r.matrices(m, 2, bool(flags & _TX_MCOV_FULL), "measurement_covariances")
+    bias_loadings_m = r.f64(m * 6, "bias_loadings").reshape(m, 2, 3) if flags & _TX_BIAS else None
     r.finish()
     if all_rows:
         bad = ~np.isfinite(measurements_m).all(axis=1) & observed
@@ -462,6 +474,7 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
             raise r.error(f"non-finite measurement of observed track {ids[int(np.flatnonzero(bad)[0])]!r}")
         info_vectors, info_matrices = info_vectors_m, info_matrices_m
         measurements, measurement_covariances = measurements_m, measurement_covariances_m
+        bias_loadings = bias_loadings_m
     else:
         info_vectors = np.zeros((n, 2))
         info_matrices = np.zeros((n, 2, 2))
@@ -471,6 +484,10 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
         info_matrices[observed] = info_matrices_m
         measurements[observed] = measurements_m
         measurement_covariances[observed] = measurement_covariances_m
+        bias_loadings = None
+        if bias_loadings_m is not None:
+            bias_loadings = np.zeros((n, 2, 3))
+            bias_loadings[observed] = bias_loadings_m
     return TrackExchange(
         sender=sender,
         receiver=receiver,
@@ -488,6 +505,7 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
         staleness=staleness,
         odometry=odometry,
         coupled=coupled,
+        bias_loadings=bias_loadings,
     )
 
 
@@ -573,4 +591,4 @@ def decode_message(data: bytes | bytearray | memoryview) -> TrackExchange | MapS
     decoder = _DECODERS.get(kind)
     if decoder is None:
         raise WireFormatError(f"unknown message type {kind} (known: {MESSAGE_TYPES})")
-    return decoder(_Reader(data, HEADER_SIZE, MESSAGE_TYPES[kind]))
+    return decoder(_Reader(data, HEADER_SIZE, MESSAGE_TYPES[kind], version))

@@ -136,26 +136,27 @@ def test_reports(serial):
 
 def test_paired_differences_are_per_log_and_their_statistics(serial):
     """arun minus none on the two logs: the mean, and for n = 2 the closed forms of the t statistics (one
-    degree of freedom: the t distribution is Cauchy's, t_0.975 = tan(0.475 pi), p = 1 - 2 atan(|t|) / pi)."""
-    (mota, idf1) = paired_differences(serial.runs, "none", ("mota", "idf1"))
+    degree of freedom: the t distribution is Cauchy's, t_0.975 = tan(0.475 pi), p = 1 - 2 atan(|t|) / pi).
+    On 12 s logs the two methods track alike (equal MOTA); MOTP, the matched distance, tells them apart."""
+    (motp, mota) = paired_differences(serial.runs, "none", ("motp", "mota"))
     none = {r.log: r.metrics for r in serial.runs if r.method == "none"}
-    expected = [r.metrics.mota - none[r.log].mota for r in serial.runs if r.method == "arun"]
-    assert (mota.method, mota.reference, mota.metric, mota.label, mota.undefined) == ("arun", "none", "mota", None, 0)
-    assert mota.differences == pytest.approx(expected)
+    expected = [r.metrics.motp - none[r.log].motp for r in serial.runs if r.method == "arun"]
+    assert (motp.method, motp.reference, motp.metric, motp.label, motp.undefined) == ("arun", "none", "motp", None, 0)
+    assert motp.differences == pytest.approx(expected)
     signs = [(d > 0) - (d < 0) for d in expected]
-    assert (mota.wins, mota.losses, mota.ties) == (signs.count(1), signs.count(-1), signs.count(0))
+    assert (motp.wins, motp.losses, motp.ties) == (signs.count(1), signs.count(-1), signs.count(0))
     assert expected[0] != expected[1]  # else the statistics below are undefined
-    assert mota.mean == pytest.approx(sum(expected) / 2)
+    assert motp.mean == pytest.approx(sum(expected) / 2)
     error = abs(expected[0] - expected[1]) / 2
-    assert mota.standard_error == pytest.approx(error)
+    assert motp.standard_error == pytest.approx(error)
     half = math.tan(0.475 * math.pi) * error
-    assert mota.interval == pytest.approx((mota.mean - half, mota.mean + half))
-    assert mota.p_value == pytest.approx(1 - 2 * math.atan(abs(mota.mean) / error) / math.pi)
-    first = serial.run(serial.logs[0], "arun").metrics.idf1 - none[serial.logs[0]].idf1
-    assert idf1.metric == "idf1" and idf1.differences[0] == pytest.approx(first)
+    assert motp.interval == pytest.approx((motp.mean - half, motp.mean + half))
+    assert motp.p_value == pytest.approx(1 - 2 * math.atan(abs(motp.mean) / error) / math.pi)
+    first = serial.run(serial.logs[0], "arun").metrics.mota - none[serial.logs[0]].mota
+    assert mota.metric == "mota" and mota.differences[0] == pytest.approx(first)
     (nees,) = paired_differences(serial.runs, "none", ("nees_mean",))
     assert nees.undefined == 2 and nees.differences == () and math.isnan(nees.mean)  # none has no covariance
-    assert serial.paired("arun")[0].differences == pytest.approx([-d for d in expected])
+    assert serial.paired("arun", ("motp",))[0].differences == pytest.approx([-d for d in expected])
 
 
 def test_paired_differences_reject_what_was_not_run(serial):

@@ -14,6 +14,7 @@ import pytest
 
 from motlee_graph.geometry import (
     compose_covariance,
+    covariance_sqrt,
     landmark_drift_jacobian,
     left_to_right_covariance,
     local_frame_drift,
@@ -263,3 +264,13 @@ def test_first_order_covariance_of_a_transformed_point_matches_monte_carlo():
         # the mean stays at T p up to the second-order bias (about sigma_theta^2 |p| / 2) and sampling error
         bias = sigma_pose[2, 2] * np.linalg.norm(point) + 5 * np.sqrt(np.trace(cov[0]) / samples)
         np.testing.assert_allclose(q.mean(axis=0), pose.transformFrom(point), atol=bias)
+
+
+def test_covariance_sqrt_squares_back_also_when_singular():
+    rng = np.random.default_rng(8)
+    a = rng.normal(size=(3, 3))
+    for sigma in (a @ a.T + 0.01 * np.eye(3), np.outer(a[0], a[0]), np.zeros((3, 3))):
+        root = covariance_sqrt(sigma)
+        np.testing.assert_array_equal(root, root.T)
+        np.testing.assert_allclose(root @ root.T, sigma, atol=1e-12)
+        assert np.linalg.eigvalsh(root).min() >= -1e-12

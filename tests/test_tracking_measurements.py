@@ -251,6 +251,43 @@ def test_tracker_exchange_carries_head_to_tail_then_tail_to_tail_information():
     np.testing.assert_allclose(message.covariances, covs, atol=1e-12)
 
 
+def test_tracker_exchange_as_bias_carries_the_alignment_error_apart():
+    """alignment_error "bias": the information holds R~_j = J R~_i J^T alone, and the loadings Lambda = K L
+    give back the tail-to-tail term, Lambda Lambda^T = K Sigma_i^j K^T (K by numerical differentiation)."""
+    from motlee_graph.config import TrackerConfig
+    from motlee_graph.io.messages import Detection
+    from motlee_graph.tracking import KCFTracker
+
+    rng = np.random.default_rng(62)
+    odometry = gtsam.Pose2(1.0, 0.5, -0.4)
+    sigma_i = random_spd(rng, 3, 0.05)
+    alignment = gtsam.Pose2(2.0, -3.0, 2.2)
+    sigma_ij = random_spd(rng, 3, 0.03)
+    r_body = random_spd(rng, 2, 0.1)
+    z = np.array([2.5, -1.0])
+    tracker = KCFTracker("alpha", TrackerConfig(own_pose_uncertainty="full", confirm_hits=1))
+    tracker.begin_frame(0.0, odometry, sigma_i, [Detection("person", z, r_body)])
+    tracker.fuse([])
+    tracker.begin_frame(0.1, odometry, sigma_i, [Detection("person", z, r_body)])
+    white = tracker.exchange_for("bravo", alignment, sigma_ij)
+    biased = tracker.exchange_for("bravo", alignment, sigma_ij, alignment_error="bias")
+
+    head = numerical_jacobian(lambda v: odometry.compose(exp(v[:3])).transformFrom(z + v[3:]), np.zeros(5))
+    z_i = odometry.transformFrom(z)
+    r_i = head[:, :3] @ sigma_i @ head[:, :3].T + head[:, 3:] @ r_body @ head[:, 3:].T
+    tail = numerical_jacobian(lambda v: alignment.compose(exp(v[:3])).transformFrom(z_i + v[3:]), np.zeros(5))
+    r_j = tail[:, 3:] @ r_i @ tail[:, 3:].T
+    loading = biased.bias_loadings[0]
+    np.testing.assert_allclose(biased.info_matrices[0], np.linalg.inv(r_j), rtol=1e-6)
+    np.testing.assert_allclose(biased.info_vectors[0], np.linalg.solve(r_j, alignment.transformFrom(z_i)), rtol=1e-6)
+    np.testing.assert_allclose(loading @ loading.T, tail[:, :3] @ sigma_ij @ tail[:, :3].T, rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.inv(white.info_matrices[0]), r_j + loading @ loading.T, rtol=1e-6)
+    # the priors travel the same way under either treatment
+    np.testing.assert_array_equal(biased.states, white.states)
+    np.testing.assert_array_equal(biased.covariances, white.covariances)
+    assert white.bias_loadings is None
+
+
 def test_tracker_recent_own_pose_uncertainty_adds_the_drift_over_the_horizon():
     """own_pose_uncertainty "recent": R~_i = G R G^T + J Q J^T with Q the local frame's drift over the
     horizon (DriftHistory) and J = d p_L / d delta (a world-fixed point seen from a drifting local frame)."""

@@ -212,8 +212,8 @@ def test_short_payload_and_bad_magic():
 
 def test_wrong_version_is_rejected():
     payload = bytearray(encode_message(Hello("r1", 1.0)))
-    payload[2] = 2
-    with pytest.raises(WireFormatError, match="unsupported wire format version 2"):
+    payload[2] = 3
+    with pytest.raises(WireFormatError, match="unsupported wire format version 3"):
         decode_message(bytes(payload))
     payload[2] = 0
     with pytest.raises(WireFormatError, match="unsupported wire format version 0"):
@@ -332,6 +332,8 @@ def test_bad_ids_are_rejected():
 def test_bad_flags_padding_and_counts_are_rejected():
     with pytest.raises(WireFormatError, match="unknown flag bits 0x40"):
         decode_message(reheader(exchange_body(b"\x00\x01a", 1, flags=0x40), 1))
+    with pytest.raises(WireFormatError, match="unknown flag bits 0x80"):
+        decode_message(reheader(exchange_body(b"\x00\x01a", 1, flags=0x80), 1, version=2))
     with pytest.raises(WireFormatError, match="padding bits of observed are not zero"):
         decode_message(reheader(exchange_body(b"\x00\x01a", 1, bits=b"\x02"), 1))
     body = exchange_body(b"\x00\x01a", 1)
@@ -361,7 +363,45 @@ def test_map_share_with_bad_landmark_count_is_rejected():
 
 def test_peek_header():
     payload = encode_message(Hello("r1", 1.0))
-    assert wire.peek_header(payload) == (1, 3, len(payload) - 8)
+    assert wire.peek_header(payload) == (wire.WIRE_VERSION, 3, len(payload) - 8)
+
+
+def with_bias_loadings(rng, exchange: TrackExchange) -> TrackExchange:
+    loadings = np.zeros((len(exchange), 2, 3))
+    loadings[exchange.observed] = rng.normal(size=(int(exchange.observed.sum()), 2, 3)) * 0.1
+    return dataclasses.replace(exchange, bias_loadings=loadings)
+
+
+def test_bias_loadings_round_trip_exactly_and_cost_six_floats_per_measured_row():
+    rng = np.random.default_rng(31)
+    plain = track_exchange(rng, 9, observed=[True, False, True, True, False, False, True, False, True])
+    biased = with_bias_loadings(rng, plain)
+    decoded = decode_message(encode_message(biased))
+    assert_identical(biased, decoded)
+    assert decoded.bias_loadings[~biased.observed].tobytes() == np.zeros((4, 2, 3)).tobytes()
+    assert len(encode_message(biased)) - len(encode_message(plain)) == 5 * 6 * 8
+    assert decode_message(encode_message(plain)).bias_loadings is None
+
+
+def test_bias_loadings_of_an_unmeasured_row_send_every_row():
+    """A non-zero loading on an unmeasured row is not canonical: every row travels, nothing is lost."""
+    rng = np.random.default_rng(32)
+    exchange = with_bias_loadings(rng, track_exchange(rng, 4, observed=[True, False, False, True]))
+    loadings = np.array(exchange.bias_loadings)
+    loadings[1] = 0.5
+    exchange = dataclasses.replace(exchange, bias_loadings=loadings)
+    assert_identical(exchange, decode_message(encode_message(exchange)))
+
+
+def test_version_1_exchanges_still_decode_and_cannot_carry_bias_loadings():
+    rng = np.random.default_rng(33)
+    plain = track_exchange(rng, 5)
+    body = encode_message(plain)[wire.HEADER_SIZE :]
+    assert_identical(plain, decode_message(reheader(body, 1, version=1)))
+    biased = encode_message(with_bias_loadings(rng, plain))[wire.HEADER_SIZE :]
+    with pytest.raises(WireFormatError, match="unknown flag bits 0x40"):
+        decode_message(reheader(biased, 1, version=1))
+    assert decode_message(reheader(biased, 1, version=2)).bias_loadings is not None
 
 
 # ------------------------------------------------------------------------------------------ sizes

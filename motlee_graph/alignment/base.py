@@ -11,6 +11,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal
 
 import gtsam
 import numpy as np
@@ -35,6 +36,8 @@ class AlignmentEstimate:
     ``provisional`` True lets robot i still *report* the neighbour's tracks that its fusion leaves out,
     unfused, where none of its own explain them (:meth:`KCFTracker.provisional_tracks`): nothing contradicts
     the estimate yet.
+    ``alignment_error`` says how the tracker treats the error of the estimate: "white" (the paper's eqs. 2-3)
+    or "bias" (one error shared over time; see ``GraphConfig.alignment_error``).
     """
 
     stamp: float
@@ -45,6 +48,7 @@ class AlignmentEstimate:
     coupled: bool = True
     coupling_sigma: float | None = None
     provisional: bool = False
+    alignment_error: Literal["white", "bias"] = "white"
 
 
 class Aligner(ABC):

@@ -243,6 +243,7 @@ class GraphAligner(Aligner):
             coupled=trusted,
             coupling_sigma=self.config.coupling_sigma,
             provisional=self._provisional(),
+            alignment_error=self.config.alignment_error,
         )
 
     # ------------------------------------------------------------------------------------------ inputs

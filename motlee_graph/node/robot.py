@@ -120,6 +120,7 @@ class Robot:
                 odometry.pose,
                 coupled=e.coupled,
                 coupling_sigma=e.coupling_sigma,
+                alignment_error=e.alignment_error,
             )
             for n, e in estimates.items()
         ]

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 from scipy.stats import chi2
 
-__all__ = ["chi2_gate", "gnn_assign", "mahalanobis_squared", "solve_2x2_inverse"]
+__all__ = ["chi2_gate", "gnn_assign", "likelihood_costs", "mahalanobis_squared", "solve_2x2_inverse"]
 
 _BLOCKED = 1e12
 
@@ -55,6 +55,17 @@ def mahalanobis_squared(
     innovation = measurements[:, None, :] - predicted_positions[None, :, :]
     s_inv = solve_2x2_inverse(measurement_covariances[:, None] + predicted_covariances[None, :])
     return np.einsum("mni,mnij,mnj->mn", innovation, s_inv, innovation)
+
+
+def likelihood_costs(squared_distances: np.ndarray, innovation_covariances: np.ndarray, gate: float) -> np.ndarray:
+    """Assignment costs ``d^2 + ln det S`` for pairs inside the gate ``d^2 <= gate``, inf outside.
+
+    ``d^2 + ln det S`` is twice the negative log-likelihood of a Gaussian innovation with covariance S, up to
+    a constant; it is shifted so that the smallest cost is 0. ``squared_distances`` (M, N) and
+    ``innovation_covariances`` (M, N, 2, 2).
+    """
+    log_det = np.log(np.linalg.det(innovation_covariances))
+    return np.where(squared_distances <= gate, squared_distances + log_det - log_det.min(), np.inf)
 
 
 def gnn_assign(costs: np.ndarray, gate: float) -> list[tuple[int, int]]:

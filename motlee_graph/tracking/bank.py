@@ -9,7 +9,11 @@ Row t holds track t:
 * ``confirmed``: passed confirmation since its last (re)acquisition (reported while not lost);
   ``established``: was confirmed at least once (then it is kept, lost, for re-identification);
 * ``backup_states``/``backup_covariances``/``has_backup``: a lost track's state before a tentative
-  re-acquisition, restored if the re-acquisition is not confirmed.
+  re-acquisition, restored if the re-acquisition is not confirmed;
+* ``bias_sensitivity`` (n, k, 4, 3): the consider part of the state's error, one slot per neighbour in
+  ``bias_senders``. The state's error is ``e + sum_s S_s u_s``, with ``e ~ N(0, P)`` and ``u_s ~ N(0, I_3)``
+  the unit alignment error of neighbour s (``xi_s = L_s u_s``, see ``TrackExchange.bias_loadings``), so
+  the full covariance is ``P + sum_s S_s S_s^T`` (:meth:`TrackBank.total_covariances`).
 """
 
 from __future__ import annotations
@@ -32,6 +36,8 @@ _FIELDS = (
     "backup_covariances",
     "has_backup",
     "updated_variance",
+    "bias_sensitivity",
+    "backup_bias_sensitivity",
 )
 
 
@@ -54,7 +60,10 @@ class TrackBank:
     backup_covariances: np.ndarray = field(default_factory=lambda: np.zeros((0, 4, 4)))
     has_backup: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     updated_variance: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    """Position variance [m^2] (larger diagonal entry) right after the last update with an observation."""
+    """Position variance [m^2] (larger diagonal entry) of P right after the last update with an observation."""
+    bias_senders: list[str] = field(default_factory=list)
+    bias_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 3)))
+    backup_bias_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 3)))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -92,6 +101,8 @@ class TrackBank:
             "backup_covariances": covariances.copy(),
             "has_backup": np.zeros(n, dtype=bool),
             "updated_variance": position_variance(covariances),
+            "bias_sensitivity": np.zeros((n, len(self.bias_senders), 4, 3)),
+            "backup_bias_sensitivity": np.zeros((n, len(self.bias_senders), 4, 3)),
         }
         for name in _FIELDS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))
@@ -102,3 +113,36 @@ class TrackBank:
         self.ids = [track_id for track_id, kept in zip(self.ids, mask, strict=True) if kept]
         for name in _FIELDS:
             setattr(self, name, getattr(self, name)[mask])
+
+    def bias_slot(self, sender: str) -> int:
+        """The slot of ``sender``'s alignment error in ``bias_sensitivity`` (added, zero, when new)."""
+        if sender not in self.bias_senders:
+            self.bias_senders.append(sender)
+            pad = np.zeros((len(self.ids), 1, 4, 3))
+            self.bias_sensitivity = np.concatenate([self.bias_sensitivity, pad], axis=1)
+            self.backup_bias_sensitivity = np.concatenate([self.backup_bias_sensitivity, pad], axis=1)
+        return self.bias_senders.index(sender)
+
+    def total_covariances(self, rows=slice(None), *, exclude: str | None = None) -> np.ndarray:
+        """``P + sum_s S_s S_s^T`` of ``rows``: the covariance of the state's whole error [m^2, m^2/s^2].
+
+        ``exclude`` leaves out neighbour s's term: to compare a track with s's own data, whose error carries
+        the same u_s (and whose covariance includes Sigma_s already), so that it is not counted twice.
+        """
+        sensitivity = self.bias_sensitivity[rows]
+        if exclude in self.bias_senders:
+            sensitivity = np.delete(sensitivity, self.bias_senders.index(exclude), axis=1)
+        if not sensitivity.shape[1]:
+            return self.covariances[rows]
+        return self.covariances[rows] + np.einsum("nkia,nkja->nij", sensitivity, sensitivity)
+
+    def difference_covariances(self, a_rows: np.ndarray, b_rows: np.ndarray) -> np.ndarray:
+        """Covariance of ``x_a - x_b`` for pairs of rows: ``P_a + P_b + sum_s (S_a,s - S_b,s)(...)^T``.
+
+        A bias the two tracks share cancels in their difference.
+        """
+        shared = self.bias_sensitivity[a_rows] - self.bias_sensitivity[b_rows]
+        out = self.covariances[a_rows] + self.covariances[b_rows]
+        if shared.shape[1]:
+            out = out + np.einsum("nkia,nkja->nij", shared, shared)
+        return out

@@ -15,6 +15,17 @@ and the update is
 ``M`` is computed with the Woodbury identity, ``M = P - P H^T (W^-1 + H P H^T)^-1 H P`` with
 ``W = sum_j R~_j^-1``, which is the same matrix without inverting ``P^+`` and is exactly ``P^+`` for a track
 that nobody observed (it coasts: its prior is still propagated by the predictor).
+
+With alignment errors carried as *consider* parameters (``alignment_error: bias``), each neighbour's
+measurement is ``z~_j = H x + Lambda_j u_j + v_j``: ``v_j`` white with ``R~_j`` (what ``W`` sums), and
+``u_j ~ N(0, I_3)`` the unit alignment error of neighbour j, shared by all its measurements over time. The
+update above is linear in the measurements, so the state's sensitivity S_j to ``u_j`` (4x3) follows it,
+
+    S_j = (I - M H^T W H) S_j^+ + M H^T W_j Lambda_j,     and at the next step  S_j^+ = A S_j,
+
+(:func:`consider_update`), and the state's error covariance is ``M + sum_j S_j S_j^T``: the *consider
+covariance* of a filter whose gains ignore u, exact for the estimate it produces (the white part M is
+independent of u). The consensus term, whose gain is small, is left out of it.
 """
 
 from __future__ import annotations
@@ -23,7 +34,7 @@ import numpy as np
 
 from .association import solve_2x2_inverse
 
-__all__ = ["consensus_gain", "kcf_update"]
+__all__ = ["consensus_gain", "consider_update", "kcf_update"]
 
 
 def consensus_gain(m: np.ndarray) -> np.ndarray:
@@ -73,3 +84,27 @@ def kcf_update(
     if consensus is not None:
         x = x + np.einsum("nij,nj->ni", consensus_gain(m), consensus)
     return x, m
+
+
+def consider_update(
+    sensitivities: np.ndarray,
+    posterior_covariances: np.ndarray,
+    info_matrices: np.ndarray,
+    weighted_loadings: np.ndarray,
+) -> np.ndarray:
+    """``S_j = (I - M H^T W H) S_j^+ + M H^T W_j Lambda_j`` for N tracks and k neighbours.
+
+    Args:
+        sensitivities: (N, k, 4, 3) priors ``S_j^+`` (already predicted, ``A S_j``).
+        posterior_covariances: (N, 4, 4) ``M`` from :func:`kcf_update`.
+        info_matrices: (N, 2, 2) ``W = sum_j R~_j^-1`` over every measurement fused, own included.
+        weighted_loadings: (N, k, 2, 3) ``W_j Lambda_j = R~_j^-1 Lambda_j`` of neighbour j's measurement
+            (zero where j did not measure the track).
+
+    Returns:
+        (N, k, 4, 3) posterior sensitivities.
+    """
+    m_ht = posterior_covariances[:, :, :2]  # M H^T, (N, 4, 2)
+    transfer = np.broadcast_to(np.eye(4), posterior_covariances.shape).copy()
+    transfer[:, :, :2] -= m_ht @ info_matrices  # I - M H^T W H: H selects the position columns
+    return np.einsum("nij,nkja->nkia", transfer, sensitivities) + np.einsum("nij,nkja->nkia", m_ht, weighted_loadings)

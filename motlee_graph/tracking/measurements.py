@@ -8,6 +8,10 @@
 * Track states follow the same rule, with velocities rotated: ``P_j = J4 P J4^T + K4 Sigma_i^j K4^T``.
 
 Jacobians: ``F = K = [R, R [-p_y, p_x]^T]`` and ``G = J = R`` (gtsam.Pose2.transformFrom; see geometry).
+
+Treated as a bias instead (``alignment_error: bias``), the alignment term leaves ``R~_j`` and travels as
+``Lambda = K L`` with ``L L^T = Sigma_i^j`` (:func:`bias_loadings`): the error ``K xi = Lambda u`` is the same
+``u`` for every measurement of the neighbour, and ``Lambda Lambda^T = K Sigma_i^j K^T``.
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import gtsam
 import numpy as np
 
 from ..geometry import (
+    covariance_sqrt,
     nearest_spd,
     pose_jacobians,
     right_to_left_covariance,
@@ -27,7 +32,14 @@ from ..geometry import (
 )
 from .association import solve_2x2_inverse
 
-__all__ = ["DriftHistory", "information_form", "to_local_frame", "to_neighbor_frame", "transform_tracks"]
+__all__ = [
+    "DriftHistory",
+    "bias_loadings",
+    "information_form",
+    "to_local_frame",
+    "to_neighbor_frame",
+    "transform_tracks",
+]
 
 
 def to_local_frame(
@@ -48,6 +60,12 @@ def to_neighbor_frame(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Local-frame measurements -> neighbour j's local frame with T_i^j, tail to tail (eqs. 2-3)."""
     return transform_points_with_covariance(alignment, alignment_covariance, points_local, covariances_local)
+
+
+def bias_loadings(alignment: gtsam.Pose2, alignment_covariance: np.ndarray, points_local: np.ndarray) -> np.ndarray:
+    """``Lambda = K L`` (N, 2, 3) for (N, 2) local-frame points: ``K = d(T_i^j p)/d(xi)``, ``L L^T = Sigma_i^j``."""
+    points = np.asarray(points_local, dtype=float).reshape(-1, 2)
+    return pose_jacobians(rotation(alignment.theta()), points) @ covariance_sqrt(alignment_covariance)
 
 
 def transform_tracks(

@@ -2,11 +2,15 @@
 
 Phase 1, :meth:`KCFTracker.begin_frame` (local, before talking to anyone):
     predict every track to the frame's stamp; transform this robot's detections into its local frame
-    (head to tail); associate them with the tracks by global nearest neighbour on the squared Mahalanobis
-    distance with a chi-square gate, in a cascade: tracks observed in the previous frame, then coasting
-    tracks, then, for what is left, lost tracks (re-identification).
+    (head to tail); associate them with the tracks by global nearest neighbour, ranked by likelihood
+    (``d^2 + ln det S``) inside a chi-square gate on the squared Mahalanobis distance d^2, in a cascade:
+    tracks observed in the previous frame, then coasting tracks, then, for what is left, lost tracks
+    (re-identification).
 Then :meth:`KCFTracker.exchange_for` builds, for each neighbour j, the message ``(x^+, u, U, id)`` in j's
-frame (tail to tail with the current estimate of T_i^j and Sigma_i^j).
+frame (tail to tail with the current estimate of T_i^j and Sigma_i^j). Sigma_i^j enters either as white
+noise on each measurement (the paper's eqs. 2-3) or as a bias, one error common to all of them, that
+receivers carry as a consider parameter (:mod:`motlee_graph.tracking.kcf`): then every association below
+uses the track's whole covariance ``P + sum_j S_j S_j^T``.
 Phase 2, :meth:`KCFTracker.fuse` (with every neighbour's message of this frame):
     map the neighbours' track ids to local tracks (remembered mappings, shared ids, else track-to-track
     association), adopt confirmed tracks that only neighbours see, sum everybody's information, apply the
@@ -40,15 +44,23 @@ from ..config import TrackerConfig
 from ..geometry import landmark_drift_jacobian, pose_jacobians, rotation
 from ..io.messages import Detection, Pose, Track, frozen_array
 from ..messages import TrackExchange
-from .association import chi2_gate, gnn_assign, mahalanobis_squared, solve_2x2_inverse
+from .association import chi2_gate, gnn_assign, likelihood_costs, mahalanobis_squared, solve_2x2_inverse
 from .bank import TrackBank, position_variance
-from .kcf import kcf_update
-from .measurements import DriftHistory, information_form, to_local_frame, to_neighbor_frame, transform_tracks
+from .kcf import consider_update, kcf_update
+from .measurements import (
+    DriftHistory,
+    bias_loadings,
+    information_form,
+    to_local_frame,
+    to_neighbor_frame,
+    transform_tracks,
+)
 from .motion import ConstantVelocity
 
 __all__ = ["DynamicCorrespondence", "KCFTracker"]
 
 _FAR = np.iinfo(np.int64).max // 4
+_ANY_FINITE = float(np.finfo(float).max)  # a gate that admits every finite cost
 
 
 @dataclass(frozen=True)
@@ -214,6 +226,9 @@ class KCFTracker:
             bank.states[live], bank.covariances[live] = self.predictor.predict(
                 bank.states[live], bank.covariances[live], dt
             )
+        if bank.bias_sensitivity.shape[1] and dt > 0:
+            # S^+ = A S (a lost track's velocity rows are zero, so A leaves it as it is)
+            bank.bias_sensitivity = np.einsum("ij,nkja->nkia", self.predictor.transition(dt), bank.bias_sensitivity)
         if lost.any() and dt > 0:
             bank.covariances[lost, 0, 0] += cfg.lost_diffusion * dt
             bank.covariances[lost, 1, 1] += cfg.lost_diffusion * dt
@@ -247,21 +262,21 @@ class KCFTracker:
         # take the measurement of a well-tracked object next to it.
         fresh = live & (bank.staleness == 0)
         stages = ((fresh, False), (live & ~fresh, False), (lost, True))
+        total = bank.total_covariances()
         for candidates, reacquire in ((np.flatnonzero(mask), again) for mask, again in stages):
             if not unassigned or not len(candidates):
                 continue
             rows = np.array(unassigned)
-            predicted = bank.covariances[candidates][:, :2, :2]
+            predicted = total[candidates][:, :2, :2]
             costs = mahalanobis_squared(
                 self._points[rows], self._covariances[rows], bank.states[candidates, :2], predicted
             )
             gate = self._gate(cfg.gate_probability)
-            if reacquire:
-                # Re-identification weighs hypotheses of different spread: rank by likelihood (d^2 + ln det S),
-                # gate on d^2 as everywhere else.
-                log_det = np.log(np.linalg.det(self._covariances[rows][:, None] + predicted[None]))
-                costs = np.where(costs <= gate, costs + log_det - log_det.min(), np.inf)
-                gate = 1e9
+            if reacquire or cfg.association_cost == "likelihood":
+                # Squared Mahalanobis distances alone favour the more uncertain track (a coasting one, one
+                # that carries a neighbour's alignment error, a lost one): rank by likelihood, gate on d^2.
+                costs = likelihood_costs(costs, self._covariances[rows][:, None] + predicted[None], gate)
+                gate = _ANY_FINITE
             taken = set()
             for m, t in gnn_assign(costs, gate):
                 detection, track = int(rows[m]), int(candidates[t])
@@ -286,7 +301,9 @@ class KCFTracker:
         if not bank.has_backup[row]:
             bank.backup_states[row] = bank.states[row]
             bank.backup_covariances[row] = bank.covariances[row]
+            bank.backup_bias_sensitivity[row] = bank.bias_sensitivity[row]
             bank.has_backup[row] = True
+        bank.bias_sensitivity[row] = 0.0
         bank.states[row] = [point[0], point[1], 0.0, 0.0]
         bank.covariances[row] = _initial_covariance(covariance, self.config.initial_speed_sigma)
         bank.hits[row] = 0
@@ -304,22 +321,37 @@ class KCFTracker:
         *,
         coupled: bool = True,
         coupling_sigma: float | None = None,
+        alignment_error: str = "white",
     ) -> TrackExchange:
-        """The KCF message for ``neighbor``: every track's prior and this frame's measurement, in j's frame."""
+        """The KCF message for ``neighbor``: every track's prior and this frame's measurement, in j's frame.
+
+        ``alignment_error`` "white" adds ``K Sigma_i^j K^T`` to each measurement's covariance (eqs. 2-3);
+        "bias" sends the measurement without it and, in ``bias_loadings``, ``Lambda = K L`` with
+        ``L L^T = Sigma_i^j``, so that the receiver carries the error as one shared bias.
+        """
         if not self._frame_open:
             raise RuntimeError(f"{self.robot}: exchange_for() outside a frame; call begin_frame() first")
+        if alignment_error not in ("white", "bias"):
+            raise ValueError(f"{self.robot}: alignment_error must be 'white' or 'bias', got {alignment_error!r}")
         bank = self.bank
         frame = self._frame
         n = len(bank)
-        states, covariances = transform_tracks(alignment, alignment_covariance, bank.states, bank.covariances)
+        as_bias = alignment_error == "bias" and alignment_covariance is not None
+        states, covariances = transform_tracks(alignment, alignment_covariance, bank.states, bank.total_covariances())
         info_vectors = np.zeros((n, 2))
         info_matrices = np.zeros((n, 2, 2))
+        loadings = np.zeros((n, 2, 3)) if as_bias else None
         observed = frame.own_observed
         if observed.any():
             points_j, covs_j = to_neighbor_frame(
-                alignment, alignment_covariance, frame.own_points[observed], frame.own_covariances[observed]
+                alignment,
+                None if as_bias else alignment_covariance,
+                frame.own_points[observed],
+                frame.own_covariances[observed],
             )
             info_vectors[observed], info_matrices[observed] = information_form(points_j, covs_j)
+            if as_bias:
+                loadings[observed] = bias_loadings(alignment, alignment_covariance, frame.own_points[observed])
         share = np.full(n, coupled)
         if coupled and coupling_sigma is not None and alignment_covariance is not None and n:
             # alignment uncertainty projected at each track: the largest standard deviation of K Sigma K^T
@@ -343,6 +375,7 @@ class KCFTracker:
             staleness=self._prior_staleness,
             odometry=odometry,
             coupled=share,
+            bias_loadings=loadings,
         )
 
     # ------------------------------------------------------------------------------------------ phase 2
@@ -381,8 +414,10 @@ class KCFTracker:
         adopted: list[int] = []
         fused_rows: dict[str, list[int]] = {e.sender: [] for e in exchanges}
         mapped_rows: dict[str, set[int]] = {e.sender: set() for e in exchanges}
+        biased: list[tuple[int, int, np.ndarray]] = []  # (local row, bias slot, W_j Lambda_j)
         for exchange in sorted(exchanges, key=lambda e: e.sender):
             sender_lost = exchange.staleness >= cfg.coast_frames
+            slot = bank.bias_slot(exchange.sender) if exchange.bias_loadings is not None else None
             for foreign_row, local_row in self._map_exchange(exchange, lost_before):
                 mapped_rows[exchange.sender].add(foreign_row)
                 if exchange.observed[foreign_row]:
@@ -396,6 +431,8 @@ class KCFTracker:
                     # a neighbour re-acquired a track this robot has lost: restart it at that measurement
                     point = np.linalg.solve(exchange.info_matrices[foreign_row], exchange.info_vectors[foreign_row])
                     self._reinitialise(local_row, point, np.linalg.inv(exchange.info_matrices[foreign_row]))
+                    if slot is not None:
+                        bank.bias_sensitivity[local_row, slot, :2] = exchange.bias_loadings[foreign_row]
                     frame.observed[local_row] = True
                     frame.neighbor_staleness[local_row] = 0
                     continue
@@ -409,6 +446,9 @@ class KCFTracker:
                     frame.info_matrices[local_row] += exchange.info_matrices[foreign_row]
                     frame.observed[local_row] = True
                     pending.append((local_row, foreign_row, exchange))
+                    if slot is not None:
+                        weighted = exchange.info_matrices[foreign_row] @ exchange.bias_loadings[foreign_row]
+                        biased.append((local_row, slot, weighted))
         if adopted and self._unassigned:
             self._associate_leftovers(np.array(adopted))
         self.neighbor_detection_fused = {}
@@ -421,6 +461,13 @@ class KCFTracker:
         bank.states, bank.covariances = kcf_update(
             bank.states, bank.covariances, frame.info_vectors, frame.info_matrices, consensus
         )
+        if bank.bias_sensitivity.shape[1]:
+            weighted_loadings = np.zeros((len(bank), bank.bias_sensitivity.shape[1], 2, 3))
+            for row, slot, weighted in biased:
+                weighted_loadings[row, slot] += weighted
+            bank.bias_sensitivity = consider_update(
+                bank.bias_sensitivity, bank.covariances, frame.info_matrices, weighted_loadings
+            )
         bank.updated_variance[frame.observed] = position_variance(bank.covariances[frame.observed])
         self._pending, self._correspondences = pending, None  # built on demand, before rows change
         self._snapshot_correspondence_rows()
@@ -453,6 +500,7 @@ class KCFTracker:
         unknown: list[int] = []
         linked: list[tuple[int, int]] = []
         coupled = exchange.coupled
+        total = bank.total_covariances(exclude=sender)[:, :2, :2]
         for row, foreign_id in enumerate(exchange.ids):
             if coupled is not None and not coupled[row]:
                 continue  # the sender's alignment is too uncertain to associate this row
@@ -471,7 +519,7 @@ class KCFTracker:
             rows = np.array([row for row, _ in linked])
             local_rows = np.array([local_row for _, local_row in linked])
             delta = exchange.states[rows, :2] - bank.states[local_rows, :2]
-            s_inv = solve_2x2_inverse(exchange.covariances[rows][:, :2, :2] + bank.covariances[local_rows][:, :2, :2])
+            s_inv = solve_2x2_inverse(exchange.covariances[rows][:, :2, :2] + total[local_rows])
             consistent = np.einsum("ni,nij,nj->n", delta, s_inv, delta) <= gate
             consistent |= sender_lost[rows] | frame.reinitialised[local_rows]
             for (row, local_row), ok in zip(linked, consistent, strict=True):
@@ -493,7 +541,10 @@ class KCFTracker:
                 rows = np.array([row for row, _ in measured])
                 covs = solve_2x2_inverse(exchange.info_matrices[rows])
                 points = np.einsum("nij,nj->ni", covs, exchange.info_vectors[rows])
-                costs = mahalanobis_squared(points, covs, bank.states[free, :2], bank.covariances[free][:, :2, :2])
+                if exchange.bias_loadings is not None:
+                    loadings = exchange.bias_loadings[rows]
+                    covs = covs + loadings @ np.swapaxes(loadings, 1, 2)
+                costs = mahalanobis_squared(points, covs, bank.states[free, :2], total[free])
                 for m, f in gnn_assign(costs, self._gate(cfg.gate_probability)):
                     row, local_row = int(rows[m]), int(free[f])
                     used.add(local_row)
@@ -515,7 +566,7 @@ class KCFTracker:
                 exchange.states[rows, :2],
                 exchange.covariances[rows][:, :2, :2],
                 bank.states[free, :2],
-                bank.covariances[free][:, :2, :2],
+                total[free],
             )
             for u, f in gnn_assign(costs, gate):
                 row, local_row = int(rows[u]), int(free[f])
@@ -565,7 +616,10 @@ class KCFTracker:
         frame = self._frame
         rows = np.array(self._unassigned)
         costs = mahalanobis_squared(
-            self._points[rows], self._covariances[rows], bank.states[adopted, :2], bank.covariances[adopted][:, :2, :2]
+            self._points[rows],
+            self._covariances[rows],
+            bank.states[adopted, :2],
+            bank.total_covariances(adopted)[:, :2, :2],
         )
         taken = set()
         for m, a in gnn_assign(costs, self._gate(self.config.gate_probability)):
@@ -624,7 +678,7 @@ class KCFTracker:
         if becoming_lost.any():
             self._lose(becoming_lost)
         live = ~(bank.established & (bank.staleness >= cfg.coast_frames))
-        position_std = np.sqrt(position_variance(bank.covariances))
+        position_std = np.sqrt(position_variance(bank.total_covariances()))
         dead = (
             (~bank.established & (bank.staleness >= cfg.tentative_kappa))
             | (bank.established & (bank.staleness >= cfg.kappa))
@@ -648,6 +702,8 @@ class KCFTracker:
         restore = rows & bank.has_backup & ~bank.confirmed
         bank.states[restore] = bank.backup_states[restore]
         bank.covariances[restore] = bank.backup_covariances[restore]
+        bank.bias_sensitivity[restore] = bank.backup_bias_sensitivity[restore]
+        bank.bias_sensitivity[rows, :, 2:] = 0.0  # the velocity is forgotten, and with it its error
         bank.has_backup[rows] = False
         bank.confirmed[rows] = False
         bank.hits[rows] = 0  # it must be observed again before it is confirmed again
@@ -703,7 +759,7 @@ class KCFTracker:
             close = np.triu(close, k=1)
             a_rows, b_rows = np.nonzero(close)
             if len(a_rows):
-                s = bank.covariances[a_rows][:, :2, :2] + bank.covariances[b_rows][:, :2, :2]
+                s = bank.difference_covariances(a_rows, b_rows)[:, :2, :2]
                 d = delta[a_rows, b_rows]
                 d2 = np.einsum("ni,nij,nj->n", d, solve_2x2_inverse(s), d)
                 gate = chi2_gate(cfg.merge_gate_probability)
@@ -749,9 +805,10 @@ class KCFTracker:
         """This robot's reported tracks (local frame), as the spec's Track entries, then this frame's
         provisional tracks (:meth:`provisional_tracks`)."""
         bank = self.bank
+        rows = np.flatnonzero(self.reported())
+        total = bank.total_covariances(rows)
         own = tuple(
-            Track(bank.ids[r], bank.states[r, :2], bank.states[r, 2:], bank.covariances[r])
-            for r in np.flatnonzero(self.reported())
+            Track(bank.ids[r], bank.states[r, :2], bank.states[r, 2:], cov) for r, cov in zip(rows, total, strict=True)
         )
         return own + self._provisional
 
@@ -778,8 +835,8 @@ class KCFTracker:
             return ()
         bank = self.bank
         shown = self.reported()
-        positions = bank.states[shown, :2]
-        covariances = bank.covariances[shown][:, :2, :2]
+        local_positions = bank.states[shown, :2]
+        positions, covariances = np.zeros((0, 2)), np.zeros((0, 2, 2))  # other senders' rows shown so far
         taken = set(bank.ids)
         gate = self._gate(self.config.track_gate_probability)
         out: list[Track] = []
@@ -796,10 +853,14 @@ class KCFTracker:
                 continue
             points = exchange.states[rows, :2]
             point_covariances = exchange.covariances[rows][:, :2, :2]
-            if len(positions):
+            candidates = np.concatenate([local_positions, positions])
+            if len(candidates):
                 # rows of one sender are distinct objects; only this robot's tracks and other senders' rows
                 # can show the same object already
-                explained = (mahalanobis_squared(points, point_covariances, positions, covariances) <= gate).any(axis=1)
+                local_covariances = bank.total_covariances(shown, exclude=exchange.sender)[:, :2, :2]
+                candidate_covariances = np.concatenate([local_covariances, covariances])
+                costs = mahalanobis_squared(points, point_covariances, candidates, candidate_covariances)
+                explained = (costs <= gate).any(axis=1)
             else:
                 explained = np.zeros(len(rows), dtype=bool)
             for row, skip in zip(rows, explained, strict=True):
