@@ -5,6 +5,7 @@ tracker:
   acceleration_noise: 1.0
   initial_speed_sigma: 1.0
   gate_probability: 0.999
+  association_cost: likelihood
   track_gate_probability: 0.999
   merge_distance: 0.3
   merge_gate_probability: 0.9
@@ -43,6 +44,7 @@ alignment:
     covariance_floor_translation: 0.05
     covariance_floor_heading_deg: 0.5
     period: 1.0
+    alignment_error: white
   graph:
     period: 1.0
     lag: 30.0
@@ -88,6 +90,7 @@ alignment:
     validation_map_distance: 0.3
     validation_sigma: 0.25
     feed_covariance: true
+    alignment_error: bias
   output_period: 1.0
 node:
   frame_deadline: 0.5
