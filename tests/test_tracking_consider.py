@@ -19,25 +19,17 @@ from motlee_graph.geometry import covariance_sqrt, pose_jacobians, rotation
 from motlee_graph.io.messages import Detection
 from motlee_graph.tracking import KCFTracker, kcf_update
 from motlee_graph.tracking.kcf import consider_update
+from motlee_graph.tracking.motion import ConstantVelocity
 
 IDENTITY = gtsam.Pose2()
 ZERO3 = np.zeros((3, 3))
 
 
-def cv_model(dt: float, q: float) -> tuple[np.ndarray, np.ndarray]:
-    a = np.eye(4)
-    a[0, 2] = a[1, 3] = dt
-    q1 = q * np.array([[dt**3 / 3, dt**2 / 2], [dt**2 / 2, dt]])
-    big_q = np.zeros((4, 4))
-    big_q[np.ix_([0, 2], [0, 2])] = q1
-    big_q[np.ix_([1, 3], [1, 3])] = q1
-    return a, big_q
-
-
 def test_consider_covariance_is_the_monte_carlo_error_covariance_under_a_shared_bias():
     rng = np.random.default_rng(77)
     runs, frames, dt, q = 4000, 60, 0.1, 0.5
-    a, big_q = cv_model(dt, q)
+    model = ConstantVelocity(np.sqrt(q))
+    a, big_q = model.transition(dt), model.process_noise(dt)
     r_own = np.array([[0.04, 0.01], [0.01, 0.03]])
     r_neighbor = np.array([[0.02, 0.0], [0.0, 0.05]])
     loading = rng.normal(size=(2, 3)) * 0.2  # Lambda: the neighbour's error is Lambda u, u ~ N(0, I_3)
