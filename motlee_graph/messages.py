@@ -81,21 +81,31 @@ class TrackExchange:
 
     def __post_init__(self):
         n = len(self.ids)
+        where = f"TrackExchange {self.sender}->{self.receiver} at stamp {self.stamp}"
         if self.bias_loadings is not None:
-            object.__setattr__(self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3)))
+            object.__setattr__(
+                self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3), f"{where}: bias_loadings")
+            )
         if self.coupled is not None:
-            coupled = np.array(self.coupled, dtype=bool).reshape(n)
+            coupled = np.array(self.coupled, dtype=bool)
+            if coupled.shape != (n,):
+                raise ValueError(f"{where}: coupled: expected shape ({n},), got shape {coupled.shape}")
             coupled.setflags(write=False)
             object.__setattr__(self, "coupled", None if coupled.all() else coupled)
         object.__setattr__(self, "ids", tuple(self.ids))
-        object.__setattr__(self, "states", frozen_array(self.states, (n, 4)))
-        object.__setattr__(self, "covariances", frozen_array(self.covariances, (n, 4, 4)))
-        object.__setattr__(self, "info_vectors", frozen_array(self.info_vectors, (n, 2)))
-        object.__setattr__(self, "info_matrices", frozen_array(self.info_matrices, (n, 2, 2)))
-        object.__setattr__(self, "measurements", frozen_array(self.measurements, (n, 2)))
-        object.__setattr__(self, "measurement_covariances", frozen_array(self.measurement_covariances, (n, 2, 2)))
+        for name, shape in (
+            ("states", (n, 4)),
+            ("covariances", (n, 4, 4)),
+            ("info_vectors", (n, 2)),
+            ("info_matrices", (n, 2, 2)),
+            ("measurements", (n, 2)),
+            ("measurement_covariances", (n, 2, 2)),
+        ):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), shape, f"{where}: {name}"))
         for name, dtype in (("observed", bool), ("confirmed", bool), ("hits", np.int64), ("staleness", np.int64)):
-            array = np.array(getattr(self, name), dtype=dtype).reshape(n)
+            array = np.array(getattr(self, name), dtype=dtype)
+            if array.shape != (n,):
+                raise ValueError(f"{where}: {name}: expected shape ({n},), got shape {array.shape}")
             array.setflags(write=False)
             object.__setattr__(self, name, array)
 
@@ -125,11 +135,16 @@ class LandmarkEntry:
     observation_stamp: float | None = None
 
     def __post_init__(self):
-        object.__setattr__(self, "position", frozen_array(self.position, (2,)))
-        object.__setattr__(self, "covariance", frozen_array(self.covariance, (2, 2)))
+        where = f"landmark {self.id}"
+        object.__setattr__(self, "position", frozen_array(self.position, (2,), f"{where}: position"))
+        object.__setattr__(self, "covariance", frozen_array(self.covariance, (2, 2), f"{where}: covariance"))
         if self.observation is not None:
-            object.__setattr__(self, "observation", frozen_array(self.observation, (2,)))
-            object.__setattr__(self, "observation_covariance", frozen_array(self.observation_covariance, (2, 2)))
+            object.__setattr__(self, "observation", frozen_array(self.observation, (2,), f"{where}: observation"))
+            object.__setattr__(
+                self,
+                "observation_covariance",
+                frozen_array(self.observation_covariance, (2, 2), f"{where}: observation_covariance"),
+            )
 
 
 @dataclass(frozen=True)
@@ -148,7 +163,8 @@ class MapShare:
 
     def __post_init__(self):
         object.__setattr__(self, "landmarks", tuple(self.landmarks))
-        object.__setattr__(self, "odometry_covariance", frozen_array(self.odometry_covariance, (3, 3)))
+        where = f"MapShare from {self.sender} at stamp {self.stamp}: odometry_covariance"
+        object.__setattr__(self, "odometry_covariance", frozen_array(self.odometry_covariance, (3, 3), where))
 
 
 @dataclass(frozen=True)

@@ -365,3 +365,12 @@ def test_compressions(tmp_path, compression):
         for message in all_messages(frames=2):
             writer.write(message)
     assert len(read_log(path).frames) == 2
+
+
+def test_a_wrongly_shaped_message_array_names_the_message_and_field():
+    with pytest.raises(ValueError, match=r"Odometry of r1 at stamp 2\.5: covariance: expected shape \(3, 3\)"):
+        Odometry("r1", 2.5, Pose(0.0, 0.0, 0.0), np.eye(2))
+    with pytest.raises(ValueError, match=r"track r0\.7: velocity: expected shape \(2,\), got shape \(3,\)"):
+        Track("r0.7", np.zeros(2), np.zeros(3), np.eye(4))
+    with pytest.raises(ValueError, match=r"alignment of r0 to r2 at stamp 1\.0: covariance: expected numbers"):
+        FrameAlignment("r0", "r2", 1.0, Pose(0.0, 0.0, 0.0), [["x"] * 3] * 3)

@@ -419,3 +419,19 @@ def test_typical_message_sizes_are_compact():
     assert size < 1500
     share = map_share(rng, 12)
     assert len(encode_message(share)) < 12 * 110
+
+
+@pytest.mark.parametrize(
+    ("field_name", "bad_value"),
+    [
+        ("bias_loadings", np.zeros((3, 2, 2))),
+        ("covariances", np.zeros((3, 4))),
+        ("measurements", [[1.0, 2.0]] * 3 + [["a", "b"]]),
+        ("hits", np.zeros(2, dtype=np.int64)),
+        ("coupled", np.ones(4, dtype=bool)),
+    ],
+)
+def test_a_wrongly_shaped_hand_built_exchange_names_the_field_and_the_message(field_name, bad_value):
+    exchange = track_exchange(np.random.default_rng(33), 3, observed=[True, False, True])
+    with pytest.raises(ValueError, match=rf"TrackExchange r0->r1 at stamp .*: {field_name}: expected"):
+        dataclasses.replace(exchange, **{field_name: bad_value})

@@ -7,6 +7,7 @@ points from frame b into frame a; pose covariances are right perturbations in (x
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -33,9 +34,19 @@ __all__ = [
 ]
 
 
-def frozen_array(values, shape: tuple[int, ...]) -> np.ndarray:
-    """A read-only float64 copy of ``values`` reshaped to ``shape``."""
-    array = np.array(values, dtype=float).reshape(shape)
+def frozen_array(values, shape: tuple[int, ...], name: str = "array") -> np.ndarray:
+    """A read-only float64 copy of ``values`` reshaped to ``shape``.
+
+    Raises ValueError naming ``name`` (a field, with its message and stamp when the caller knows them) when the
+    values are not numbers or do not hold exactly ``prod(shape)`` of them.
+    """
+    try:
+        array = np.array(values, dtype=float)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name}: expected numbers of shape {shape}: {error}") from None
+    if array.size != math.prod(shape):
+        raise ValueError(f"{name}: expected shape {shape}, got shape {array.shape}")
+    array = array.reshape(shape)
     array.setflags(write=False)
     return array
 
@@ -120,7 +131,8 @@ class Odometry:
     covariance: np.ndarray = field(repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "covariance", frozen_array(self.covariance, (3, 3)))
+        where = f"Odometry of {self.robot} at stamp {self.stamp}"
+        object.__setattr__(self, "covariance", frozen_array(self.covariance, (3, 3), f"{where}: covariance"))
 
 
 @dataclass(frozen=True)
@@ -132,8 +144,8 @@ class Detection:
     covariance: np.ndarray = field(repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "position", frozen_array(self.position, (2,)))
-        object.__setattr__(self, "covariance", frozen_array(self.covariance, (2, 2)))
+        object.__setattr__(self, "position", frozen_array(self.position, (2,), "Detection.position"))
+        object.__setattr__(self, "covariance", frozen_array(self.covariance, (2, 2), "Detection.covariance"))
 
 
 @dataclass(frozen=True)
@@ -172,7 +184,9 @@ class GroundTruthObject:
     observed_by: tuple[str, ...] = ()
 
     def __post_init__(self):
-        object.__setattr__(self, "position", frozen_array(self.position, (2,)))
+        object.__setattr__(
+            self, "position", frozen_array(self.position, (2,), f"ground-truth object {self.id}: position")
+        )
         object.__setattr__(self, "observed_by", tuple(self.observed_by))
 
 
@@ -197,9 +211,8 @@ class Track:
     covariance: np.ndarray = field(repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "position", frozen_array(self.position, (2,)))
-        object.__setattr__(self, "velocity", frozen_array(self.velocity, (2,)))
-        object.__setattr__(self, "covariance", frozen_array(self.covariance, (4, 4)))
+        for name, shape in (("position", (2,)), ("velocity", (2,)), ("covariance", (4, 4))):
+            object.__setattr__(self, name, frozen_array(getattr(self, name), shape, f"track {self.id}: {name}"))
 
 
 @dataclass(frozen=True)
@@ -225,4 +238,5 @@ class FrameAlignment:
     covariance: np.ndarray = field(repr=False)
 
     def __post_init__(self):
-        object.__setattr__(self, "covariance", frozen_array(self.covariance, (3, 3)))
+        where = f"alignment of {self.robot} to {self.neighbor} at stamp {self.stamp}"
+        object.__setattr__(self, "covariance", frozen_array(self.covariance, (3, 3), f"{where}: covariance"))

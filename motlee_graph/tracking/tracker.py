@@ -90,7 +90,13 @@ class DynamicCorrespondence:
             ("neighbor_covariance", (2, 2)),
             ("track_position", (2,)),
         ):
-            object.__setattr__(self, name, frozen_array(getattr(self, name), shape))
+            object.__setattr__(
+                self,
+                name,
+                frozen_array(
+                    getattr(self, name), shape, f"dynamic pair of track {self.track_id} with {self.neighbor}: {name}"
+                ),
+            )
 
 
 class _FrameState:
