@@ -31,13 +31,14 @@ clean:
 constraints: install
 	$(BIN)/python -m pip freeze --exclude-editable > constraints.txt
 
-# Regenerates every figure and table of the README (docs/figures, docs/results); about 2.5 hours on 2 cores.
+# Regenerates every figure and table of the README (docs/figures, docs/results); about 3 hours on 2 cores.
 figures: install
 	$(BIN)/python examples/mobile_experiment.py
 	$(BIN)/python examples/static_sweep.py
 	$(BIN)/python examples/mrclam_experiment.py
 	$(BIN)/python examples/ablations.py
 	$(BIN)/python examples/ablations.py --seeds 20 --variants default,attach=newest --name attach_seeds
+	$(BIN)/python examples/ablations.py --seeds 20 --variants default,graph-nocov --name nocov_seeds
 	$(BIN)/python examples/loss_curve.py --method graph --seeds 0 1 2
 	$(BIN)/python examples/seed_study.py --seeds 20
 	$(MAKE) benchmarks
