@@ -24,6 +24,18 @@ from .io.messages import Pose, frozen_array
 __all__ = ["Hello", "LandmarkEntry", "MapShare", "TrackExchange"]
 
 
+def _frozen_rows(values, n: int, dtype, name: str) -> np.ndarray:
+    """A read-only copy of ``values`` as ``dtype``, exactly of shape (n,); ValueError naming ``name`` if not."""
+    try:
+        array = np.array(values, dtype=dtype)
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"{name}: expected {n} values of type {np.dtype(dtype)}: {error}") from None
+    if array.shape != (n,):
+        raise ValueError(f"{name}: expected shape ({n},), got shape {array.shape}")
+    array.setflags(write=False)
+    return array
+
+
 @dataclass(frozen=True)
 class TrackExchange:
     """The KCF message from ``sender`` (robot i) to ``receiver`` (robot j) at one frame.
@@ -87,10 +99,7 @@ class TrackExchange:
                 self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3), f"{where}: bias_loadings")
             )
         if self.coupled is not None:
-            coupled = np.array(self.coupled, dtype=bool)
-            if coupled.shape != (n,):
-                raise ValueError(f"{where}: coupled: expected shape ({n},), got shape {coupled.shape}")
-            coupled.setflags(write=False)
+            coupled = _frozen_rows(self.coupled, n, bool, f"{where}: coupled")
             object.__setattr__(self, "coupled", None if coupled.all() else coupled)
         object.__setattr__(self, "ids", tuple(self.ids))
         for name, shape in (
@@ -103,11 +112,7 @@ class TrackExchange:
         ):
             object.__setattr__(self, name, frozen_array(getattr(self, name), shape, f"{where}: {name}"))
         for name, dtype in (("observed", bool), ("confirmed", bool), ("hits", np.int64), ("staleness", np.int64)):
-            array = np.array(getattr(self, name), dtype=dtype)
-            if array.shape != (n,):
-                raise ValueError(f"{where}: {name}: expected shape ({n},), got shape {array.shape}")
-            array.setflags(write=False)
-            object.__setattr__(self, name, array)
+            object.__setattr__(self, name, _frozen_rows(getattr(self, name), n, dtype, f"{where}: {name}"))
 
     def __len__(self) -> int:
         return len(self.ids)
