@@ -435,3 +435,9 @@ def test_a_wrongly_shaped_hand_built_exchange_names_the_field_and_the_message(fi
     exchange = track_exchange(np.random.default_rng(33), 3, observed=[True, False, True])
     with pytest.raises(ValueError, match=rf"TrackExchange r0->r1 at stamp .*: {field_name}: expected"):
         dataclasses.replace(exchange, **{field_name: bad_value})
+
+
+def test_a_row_array_that_does_not_convert_names_the_field():
+    exchange = track_exchange(np.random.default_rng(34), 3, observed=[True, False, True])
+    with pytest.raises(ValueError, match=r"TrackExchange r0->r1 at stamp .*: hits: expected 3 values of type int64"):
+        dataclasses.replace(exchange, hits=["a", "b", "c"])
