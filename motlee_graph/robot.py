@@ -122,8 +122,7 @@ class Robot:
                 e.tracker_covariance,
                 odometry.pose,
                 coupled=e.coupled,
-                coupling_sigma=e.coupling_sigma,
-                alignment_error=e.alignment_error,
+                smoothed=e.smoothed,
             )
             for n, e in estimates.items()
         ]

@@ -9,7 +9,6 @@ from i's local frame into j's. Units: metres, seconds, radians.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
 import gtsam
 import numpy as np
@@ -97,14 +96,14 @@ class AlignmentEstimate:
     ``tracker_covariance`` is what the tracker's tail-to-tail transform uses (None for methods that do not
     feed their uncertainty back, such as ``graph-nocov``); ``covariance`` is what gets reported.
 
-    ``coupling_sigma`` [m], when set, lets the tracker share a track with the neighbour only where the
-    alignment's uncertainty projected at the track (one standard deviation) is below it, and ``coupled``
-    False shares none: information the neighbour could not associate reliably would only make ghosts.
+    ``coupled`` False lets the tracker share no track with the neighbour: information the neighbour could not
+    associate reliably would only make ghosts.
     ``provisional`` True lets robot i still *report* the neighbour's tracks that its fusion leaves out,
     unfused, where none of its own explain them (:meth:`KCFTracker.provisional_tracks`): nothing contradicts
     the estimate yet.
-    ``alignment_error`` says how the tracker treats the error of the estimate: "white" (the paper's eqs. 2-3)
-    or "bias" (one error shared over time; see ``GraphConfig.alignment_error``).
+    ``smoothed`` True says what kind of estimate this is, not what to do with it: a smoother's, whose error
+    changes slowly over time and whose covariance is a posterior marginal (not a heuristic). The tracker's
+    own config decides from it (``TrackerConfig.alignment_error`` and ``coupling_sigma``).
     """
 
     stamp: float
@@ -113,6 +112,5 @@ class AlignmentEstimate:
     tracker_covariance: np.ndarray | None = field(default=None, repr=False)
     gate_scale: float = 1.0
     coupled: bool = True
-    coupling_sigma: float | None = None
     provisional: bool = False
-    alignment_error: Literal["white", "bias"] = "white"
+    smoothed: bool = False

@@ -155,13 +155,15 @@ def test_mapper_drops_a_link_that_became_inconsistent():
 
 
 def test_build_exchange_couples_only_rows_where_the_alignment_is_certain_enough():
-    tracker = KCFTracker("alpha", CFG)
+    tracker = KCFTracker("alpha", dataclasses.replace(CFG, coupling_sigma=0.5))
     tracker.begin_frame(0.0, IDENTITY, ZERO3, [Detection("person", np.array(p), R) for p in ([0.5, 0.0], [20.0, 0])])
     tracker.fuse([])
     tracker.begin_frame(0.1, IDENTITY, ZERO3, [])
     sigma = np.diag([0.01, 0.01, 0.01]) ** 2 * 100  # 0.1 m, 0.1 rad
-    exchange = tracker.exchange_for("bravo", IDENTITY, sigma, coupling_sigma=0.5)
+    exchange = tracker.exchange_for("bravo", IDENTITY, sigma, smoothed=True)
     assert exchange.coupled.tolist() == [True, False]  # 20 m out, 0.1 rad of heading error is 2 m
+    # a realignment's heuristic covariance gates nothing
+    assert tracker.exchange_for("bravo", IDENTITY, sigma).coupled is None  # None: every row
     with pytest.raises(ValueError, match="alignment_error"):
         build_exchange(
             "alpha",

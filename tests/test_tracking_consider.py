@@ -14,10 +14,11 @@ import gtsam
 import numpy as np
 import pytest
 
-from motlee_graph.config import TrackerConfig
+from motlee_graph.config import ConfigError, TrackerConfig, load_config
 from motlee_graph.geometry import covariance_sqrt, pose_jacobians, rotation
 from motlee_graph.io.messages import Detection
 from motlee_graph.tracking import KCFTracker, kcf_update
+from motlee_graph.tracking.exchange import alignment_policy
 from motlee_graph.tracking.kcf import consider_update
 from motlee_graph.tracking.motion import ConstantVelocity
 
@@ -92,15 +93,17 @@ SPEED = 0.1  # m/s along x
 
 def run_pair(alignment_error: str, frames: int = 120, acceleration_noise: float = 0.3):
     """alpha sees a person walking; bravo sees it only through alpha, with alignment covariance sigma."""
-    cfg = TrackerConfig(own_pose_uncertainty="none", acceleration_noise=acceleration_noise)
+    cfg = TrackerConfig(
+        own_pose_uncertainty="none", acceleration_noise=acceleration_noise, alignment_error=alignment_error
+    )
     alpha, bravo = KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)
     sigma = np.diag([0.05**2, 0.08**2, np.radians(1.5) ** 2])
     for k in range(frames):
         stamp = 0.1 * k
         alpha.begin_frame(stamp, IDENTITY, ZERO3, [detection([4.0 + SPEED * stamp, 2.0])])
         bravo.begin_frame(stamp, IDENTITY, ZERO3, [])
-        to_bravo = alpha.exchange_for("bravo", IDENTITY, sigma, alignment_error=alignment_error)
-        to_alpha = bravo.exchange_for("alpha", IDENTITY, sigma, alignment_error=alignment_error)
+        to_bravo = alpha.exchange_for("bravo", IDENTITY, sigma)
+        to_alpha = bravo.exchange_for("alpha", IDENTITY, sigma)
         alpha.fuse([to_alpha])
         bravo.fuse([to_bravo])
     return alpha, bravo, sigma, to_bravo
@@ -142,15 +145,15 @@ def test_white_noise_of_the_same_size_is_averaged_away_and_blurs_the_velocity():
 
 def test_a_bias_of_zero_changes_nothing():
     """With Sigma = 0 the two treatments are the same filter, also where both robots measure the object."""
-    cfg = TrackerConfig(own_pose_uncertainty="none")
     outputs = []
     for mode in ("white", "bias"):
+        cfg = TrackerConfig(own_pose_uncertainty="none", alignment_error=mode)
         alpha, bravo = KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)
         for k in range(40):
             alpha.begin_frame(0.1 * k, IDENTITY, ZERO3, [detection([4.0, 2.0 + 0.01 * k])])
             bravo.begin_frame(0.1 * k, IDENTITY, ZERO3, [detection([4.05, 2.0 + 0.01 * k])] if k % 3 else [])
-            to_bravo = alpha.exchange_for("bravo", IDENTITY, ZERO3, alignment_error=mode)
-            to_alpha = bravo.exchange_for("alpha", IDENTITY, ZERO3, alignment_error=mode)
+            to_bravo = alpha.exchange_for("bravo", IDENTITY, ZERO3)
+            to_alpha = bravo.exchange_for("alpha", IDENTITY, ZERO3)
             alpha.fuse([to_alpha])
             bravo.fuse([to_bravo])
         outputs.append((bravo.bank.states.copy(), bravo.bank.total_covariances().copy()))
@@ -159,7 +162,24 @@ def test_a_bias_of_zero_changes_nothing():
 
 
 def test_unknown_alignment_error_is_refused():
-    tracker = KCFTracker("alpha", TrackerConfig())
-    tracker.begin_frame(0.0, IDENTITY, ZERO3, [])
-    with pytest.raises(ValueError, match="alignment_error must be 'white' or 'bias', got 'colored'"):
-        tracker.exchange_for("bravo", IDENTITY, ZERO3, alignment_error="colored")
+    with pytest.raises(ConfigError, match="alignment_error"):
+        load_config({"tracker": {"alignment_error": "colored"}})
+
+
+@pytest.mark.parametrize(
+    ("setting", "smoothed", "expected"),
+    [("auto", True, "bias"), ("auto", False, "white"), ("white", True, "white"), ("bias", False, "bias")],
+)
+def test_the_tracker_config_decides_the_error_model_from_the_kind_of_estimate(setting, smoothed, expected):
+    config = TrackerConfig(alignment_error=setting, coupling_sigma=0.7)
+    assert alignment_policy(config, smoothed) == ((0.7 if smoothed else None), expected)
+
+
+def test_moved_alignment_keys_are_named_with_their_new_place():
+    for section in ("graph", "arun"):
+        with pytest.raises(
+            ConfigError, match=f"alignment.{section}.alignment_error' moved to 'tracker.alignment_error"
+        ):
+            load_config({"alignment": {section: {"alignment_error": "white"}}})
+    with pytest.raises(ConfigError, match=r"moved to 'tracker\.coupling_sigma'"):
+        load_config({"alignment": {"graph": {"coupling_sigma": 0.5}}})

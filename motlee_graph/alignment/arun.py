@@ -63,14 +63,7 @@ class ArunAligner(Aligner):
         self.last_source: str | None = None
 
     def estimate(self, stamp: float) -> AlignmentEstimate:
-        return AlignmentEstimate(
-            stamp,
-            self.transform,
-            self.covariance,
-            self.covariance,
-            self._gate(),
-            alignment_error=self.config.alignment_error,
-        )
+        return AlignmentEstimate(stamp, self.transform, self.covariance, self.covariance, self._gate())
 
     def _gate(self) -> float:
         return self.gate_scale**2 if self.config.reactive_gate else 1.0

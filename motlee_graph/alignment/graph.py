@@ -122,9 +122,8 @@ class GraphAligner(Aligner):
             reported,
             covariance,
             coupled=trusted,
-            coupling_sigma=self.config.coupling_sigma,
             provisional=self.trust.provisional(),
-            alignment_error=self.config.alignment_error,
+            smoothed=True,
         )
 
     # ------------------------------------------------------------------------------------------ inputs

@@ -90,6 +90,19 @@ class TrackerConfig:
     an observation (by anyone) is at most this squared: a track coasting on a stale velocity is kept for
     association but not claimed as an object. It is measured from the last update, not as an absolute
     sigma, so that a track observed only through an uncertain alignment is still reported. None: no limit."""
+    alignment_error: Literal["auto", "white", "bias"] = "auto"
+    """How a neighbour's measurements carry the error xi of T_i^j. "white": the paper's eqs. 2-3, K Sigma K^T
+    added to every measurement's covariance, as if each frame's error were new. "bias": xi is one error
+    shared by every measurement of this neighbour over time (it changes slowly, as a smoother's random walk
+    says), so the tracker fuses with the rest of the noise and carries xi as a consider parameter; each track
+    keeps its sensitivity to it and its covariance P + S S^T for association. White noise of the same size
+    is averaged away frame after frame: the track then looks surer of its position than it is, and less sure
+    of its velocity. "auto": "bias" for a smoothed estimate (``AlignmentEstimate.smoothed``: the graph
+    back end), "white" otherwise (a realignment such as ``arun``, whose error jumps at each realignment)."""
+    coupling_sigma: float | None = 1.0
+    """[m] Couple a neighbour's track into the KCF only while the alignment's uncertainty projected at the
+    track is below this (one standard deviation). Applies to smoothed estimates, whose covariance is a
+    marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple."""
 
     def __post_init__(self):
         require(self.acceleration_noise > 0, "acceleration_noise", "must be > 0")
@@ -110,6 +123,7 @@ class TrackerConfig:
         require(self.tentative_kappa >= 1, "tentative_kappa", "must be >= 1")
         require(self.max_position_std > 0, "max_position_std", "must be > 0")
         require(self.pose_uncertainty_horizon > 0, "pose_uncertainty_horizon", "must be > 0")
+        require(self.coupling_sigma is None or self.coupling_sigma > 0, "coupling_sigma", "must be > 0 or null")
 
 
 @dataclass(frozen=True)
@@ -173,10 +187,6 @@ class ArunConfig:
     """[deg]"""
     period: float = 1.0
     """Realign every this many seconds (the paper: 1 Hz, when maps arrive)."""
-    alignment_error: Literal["white", "bias"] = "white"
-    """How the tracker treats the error of T_i^j: "white" is the paper's eqs. 2-3 (K Sigma K^T added to every
-    measurement's covariance, as if each frame's error were new); "bias" keeps it as one error common to all
-    of this neighbour's measurements over time (see :class:`GraphConfig`'s ``alignment_error``)."""
 
     def __post_init__(self):
         require(self.tau_eta >= 1, "tau_eta", "must be >= 1")
@@ -367,29 +377,13 @@ class TrustConfig:
 @dataclass(frozen=True)
 class GraphConfig:
     """``alignment.graph``: our windowed GTSAM smoother over T_i^j(t) (:mod:`motlee_graph.alignment.graph`),
-    one section per part of it, and what its estimate tells the tracker."""
+    one section per part of it."""
 
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
     correspondences: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
     trust: TrustConfig = field(default_factory=TrustConfig)
-    coupling_sigma: float | None = 1.0
-    """[m] Share a track with the neighbour only while the alignment's uncertainty projected at the track
-    is below this (one standard deviation), and only once the estimate is validated or uncontested (see
-    ``trust.couple_before_validation``); None: always share.
-    Not used by graph-nocov."""
     feed_covariance: bool = True
     """Feed the marginal Sigma_i^j back into the tracker's tail-to-tail transforms (off: graph-nocov)."""
-    alignment_error: Literal["bias", "white"] = "bias"
-    """How the tracker treats the error xi of T_i^j. "bias": xi changes slowly (the smoother's random walk),
-    so it is one error shared by every measurement of this neighbour over time, not noise drawn anew each
-    frame. The tracker fuses with the rest of the noise and carries xi as a consider parameter: each track
-    keeps its sensitivity to it, and its covariance P + S S^T for association. White noise of the same
-    size is averaged away frame after frame: the track then looks surer of its position than it is, and
-    less sure of its velocity. "white": the paper's eqs. 2-3 (K Sigma K^T added to every measurement's
-    covariance)."""
-
-    def __post_init__(self):
-        require(self.coupling_sigma is None or self.coupling_sigma > 0, "coupling_sigma", "must be > 0 or null")
 
 
 @dataclass(frozen=True)
@@ -448,6 +442,26 @@ def config_file(source: str | Path) -> Path:
     )
 
 
+# Keys of earlier versions that now live elsewhere: named in the error instead of "unknown key".
+MOVED_KEYS = {
+    ("alignment", "graph", "coupling_sigma"): "tracker.coupling_sigma",
+    ("alignment", "graph", "alignment_error"): "tracker.alignment_error",
+    ("alignment", "arun", "alignment_error"): "tracker.alignment_error",
+}
+
+
+def _refuse_moved(data: Any) -> None:
+    for keys, target in MOVED_KEYS.items():
+        node = data
+        for key in keys[:-1]:
+            node = node.get(key) if isinstance(node, dict) else None
+        if isinstance(node, dict) and keys[-1] in node:
+            raise ConfigError(
+                f"config key '{'.'.join(keys)}' moved to '{target}' in version 0.3 "
+                "(the tracker's policy for every method's estimates)"
+            )
+
+
 def load_config(source: str | Path | dict[str, Any] | Config | None = None) -> Config:
     """The resolved :class:`Config` from a YAML path or bundled name, a mapping, a Config, or None (defaults)."""
     if source is None:
@@ -458,7 +472,9 @@ def load_config(source: str | Path | dict[str, Any] | Config | None = None) -> C
         path = config_file(source)
         data = load_yaml(path)
         try:
+            _refuse_moved(data)
             return from_mapping(Config, data)
         except ConfigError as error:
             raise ConfigError(f"{path}: {error}") from None
+    _refuse_moved(source)
     return from_mapping(Config, source)

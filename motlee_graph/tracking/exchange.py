@@ -22,6 +22,7 @@ from functools import cached_property
 import gtsam
 import numpy as np
 
+from ..config import TrackerConfig
 from ..geometry import pose_jacobians, rotation
 from ..io.messages import Pose
 from ..transport.messages import TrackExchange
@@ -30,9 +31,22 @@ from .bank import TrackBank
 from .frame import FrameState
 from .measurements import bias_loadings, information_form, to_neighbor_frame, transform_tracks
 
-__all__ = ["CoObservations", "Intake", "NeighborSightings", "build_exchange", "check_incoming"]
+__all__ = ["CoObservations", "Intake", "NeighborSightings", "alignment_policy", "build_exchange", "check_incoming"]
 
 _STAMP_TOLERANCE = 1e-3  # [s]
+
+
+def alignment_policy(config: TrackerConfig, smoothed: bool) -> tuple[float | None, str]:
+    """``(coupling_sigma, alignment_error)`` for a neighbour's estimate of T_i^j, from the tracker's config.
+
+    A smoothed estimate's error drifts slowly and its covariance is a marginal: by default it is carried as a
+    bias and gates the coupling. A realignment's error jumps and its covariance is a heuristic: white noise,
+    no gate.
+    """
+    error = config.alignment_error
+    if error == "auto":
+        error = "bias" if smoothed else "white"
+    return (config.coupling_sigma if smoothed else None), error
 
 
 def build_exchange(

@@ -37,7 +37,7 @@ from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
 from .association import assign_cascade, assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
-from .exchange import CoObservations, Intake, NeighborSightings, build_exchange, check_incoming
+from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
 from .frame import FrameState
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
@@ -181,16 +181,18 @@ class KCFTracker:
         odometry: Pose | None = None,
         *,
         coupled: bool = True,
-        coupling_sigma: float | None = None,
-        alignment_error: str = "white",
+        smoothed: bool = False,
     ) -> TrackExchange:
         """The KCF message for ``neighbor``: every track's prior and this frame's measurement, in j's frame.
 
         ``alignment_error`` "white" adds ``K Sigma_i^j K^T`` to each measurement's covariance (eqs. 2-3);
         "bias" sends the measurement without it and, in ``bias_loadings``, ``Lambda = K L`` with
-        ``L L^T = Sigma_i^j``, so that the receiver carries the error as one shared bias.
+        ``L L^T = Sigma_i^j``, so that the receiver carries the error as one shared bias. Which, and
+        ``coupling_sigma``, this tracker's config says for an estimate that is ``smoothed`` or not
+        (:func:`~motlee_graph.tracking.exchange.alignment_policy`).
         """
         self._require_frame("exchange_for()")
+        coupling_sigma, alignment_error = alignment_policy(self.config, smoothed)
         return build_exchange(
             self.robot,
             neighbor,

@@ -1,5 +1,5 @@
 # Every setting with its default value (`motlee-graph replay --config FILE` takes any subset of it).
-# Each key is documented where it is defined, in motlee_graph/config.py; tests/test_config_files.py checks
+# Each key is documented where it is defined, in motlee_graph/config/sections.py; tests/test_config_files.py checks
 # that this file equals the defaults.
 tracker:
   acceleration_noise: 1.0
@@ -20,6 +20,8 @@ tracker:
   pose_uncertainty_horizon: 2.0
   max_position_std: 3.0
   report_max_coast_std: 0.2
+  alignment_error: auto
+  coupling_sigma: 1.0
 mapping:
   gate_probability: 0.99
   max_association_distance: 1.0
@@ -44,7 +46,6 @@ alignment:
     covariance_floor_translation: 0.05
     covariance_floor_heading_deg: 0.5
     period: 1.0
-    alignment_error: white
   graph:
     smoother:
       period: 1.0
@@ -90,9 +91,7 @@ alignment:
       register_before_validation: true
       couple_before_validation: true
       provisional_before_check: true
-    coupling_sigma: 1.0
     feed_covariance: true
-    alignment_error: bias
   output_period: 1.0
 node:
   frame_deadline: 0.5

@@ -8,10 +8,10 @@ tracker:
   confirm_hits: 2
   tentative_kappa: 8
   report_max_coast_std: null   # coasting between sparse sightings is the normal case, and stays right
+  coupling_sigma: 0.5   # alignment errors here are large (wrong landmark pairs): couple only where certain
 alignment:
   graph:
     smoother:
       prior_sigma_translation: 0.05   # exact initial alignment (ground truth at the window start)
       prior_sigma_heading_deg: 1.0
       consistency_probability: 0.95   # without barcodes some landmark and sighting pairs are wrong: gate them at 95 %
-    coupling_sigma: 0.5   # alignment errors here are large (wrong landmark pairs): couple only where certain
