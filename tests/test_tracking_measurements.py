@@ -269,8 +269,8 @@ def test_tracker_exchange_as_bias_carries_the_alignment_error_apart():
     tracker.begin_frame(0.0, odometry, sigma_i, [Detection("person", z, r_body)])
     tracker.fuse([])
     tracker.begin_frame(0.1, odometry, sigma_i, [Detection("person", z, r_body)])
-    white = tracker.exchange_for("bravo", alignment, sigma_ij)
-    biased = tracker.exchange_for("bravo", alignment, sigma_ij, alignment_error="bias")
+    white = tracker.exchange_for("bravo", alignment, sigma_ij)  # "auto": white for an estimate not smoothed
+    biased = tracker.exchange_for("bravo", alignment, sigma_ij, smoothed=True)  # "auto": bias
 
     head = numerical_jacobian(lambda v: odometry.compose(exp(v[:3])).transformFrom(z + v[3:]), np.zeros(5))
     z_i = odometry.transformFrom(z)

@@ -49,6 +49,8 @@ class GraphStatistics:
     relocalizations: int = 0
     restarts: int = 0
     """Smoother restarts from the last estimate after an update failed (ill-conditioned window)."""
+    gap_restarts: int = 0
+    """Smoother restarts after a gap in the log longer than the lag."""
     dynamic_factors: int = 0
     static_factors: int = 0
     sighting_factors: int = 0
@@ -184,6 +186,7 @@ class GraphAligner(Aligner):
                 self.smoother.start(stamp, pose, odometry.covariance)
             if self.config.correspondences.use_dynamic and correspondences:
                 self.tracked.extend(correspondences)
+            self.smoother.bridge_gap(stamp)
             while self.smoother.due(stamp):
                 self._advance(stamp, pose, odometry.covariance)
 

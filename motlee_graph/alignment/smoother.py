@@ -41,7 +41,7 @@ from ..tracking.association import solve_2x2_inverse
 if TYPE_CHECKING:
     from .graph import GraphStatistics
 
-__all__ = ["AlignmentSmoother", "PointPairs", "pose_sigmas"]
+__all__ = ["AlignmentSmoother", "PointPairs", "cap_covariance", "pose_sigmas"]
 
 logger = logging.getLogger(__name__)
 
@@ -55,6 +55,17 @@ def _new_smoother(lag: float) -> gtsam.IncrementalFixedLagSmoother:
     params = gtsam.ISAM2Params()
     params.findUnusedFactorSlots = True  # otherwise the factor list grows without bound
     return gtsam.IncrementalFixedLagSmoother(lag, params)
+
+
+def cap_covariance(covariance: np.ndarray, bound: np.ndarray) -> np.ndarray:
+    """``covariance`` shrunk where it exceeds ``bound`` (SPD) in the Loewner order: with ``bound = B B^T``,
+    the eigenvalues of ``B^-1 C B^-T`` are clipped at 1, so the result is at most ``bound`` in every
+    direction and equals ``covariance`` where it is within it."""
+    root = np.linalg.cholesky(bound)
+    inverse = np.linalg.inv(root)
+    values, vectors = np.linalg.eigh(symmetrize(inverse @ covariance @ inverse.T))
+    clipped = (vectors * np.minimum(values, 1.0)) @ vectors.T
+    return symmetrize(root @ clipped @ root.T)
 
 
 def pose_sigmas(translation: float, heading_deg: float) -> np.ndarray:
@@ -108,6 +119,7 @@ class AlignmentSmoother:
         self._first = 0  # the window's first state: pending factors of earlier ones are dropped
         self._pending: dict[int, list[gtsam.NonlinearFactor]] = {}
         self._own_at_state: tuple[gtsam.Pose2, np.ndarray] | None = None
+        self._own_since: float | None = None  # set across a gap: the stamp of _own_at_state
         self._own_rate = np.zeros((3, 3))
         self._neighbor_share: tuple[float, gtsam.Pose2, np.ndarray] | None = None
         self._neighbor_rate = np.zeros((3, 3))
@@ -229,12 +241,34 @@ class AlignmentSmoother:
         self._own_at_state = (pose, np.array(covariance))
         self.stats.states = 1
 
+    def bridge_gap(self, stamp: float) -> bool:
+        """Across a gap in the log longer than the lag, restart the window at the last state before ``stamp``
+        from the estimate propagated over the gap (capped at the unknown prior: no less known than nothing),
+        instead of one update per period of the gap; returns whether it did. Nothing observed in the gap
+        could have entered the window anyway."""
+        period = self.config.period
+        due = math.floor((stamp - self.state_time(self._k)) / period + 1e-6)
+        if due * period <= self.config.lag:
+            return False
+        k = self._k + due - 1
+        t_k = self.state_time(k)
+        logger.warning(
+            "%s: %.1f s without frames; the smoother restarts after the gap", self.name, t_k - self._state_stamp
+        )
+        propagated = self.covariance + self.drift_rate() * (t_k - self._state_stamp)
+        self._own_since = self._state_stamp  # i's drift rate of the next period spans the whole gap
+        self.restart(k, t_k, self.transform, cap_covariance(propagated, self.unknown_prior_covariance))
+        self._k, self._state_stamp = k, t_k
+        self.stats.gap_restarts += 1
+        return True
+
     def begin_period(self, stamp: float, pose: gtsam.Pose2, covariance: np.ndarray) -> tuple[int, float]:
         """The next state's index k and time t_k, with i's drift rate from its odometry at ``stamp``."""
         k = self._k + 1
         previous_pose, previous_cov = self._own_at_state
         grown = local_frame_drift(previous_pose, previous_cov, pose, covariance)
-        self._own_rate = grown / max(stamp - self._state_stamp, 1e-9)
+        since, self._own_since = (self._state_stamp if self._own_since is None else self._own_since), None
+        self._own_rate = grown / max(stamp - since, 1e-9)
         self._rates += 1
         self._own_at_state = (pose, np.array(covariance))
         return k, self.state_time(k)

@@ -16,7 +16,11 @@ from functools import cache
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 from scipy.stats import chi2
+
+from .gating import candidate_pairs
 
 __all__ = [
     "assign_cascade",
@@ -29,6 +33,8 @@ __all__ = [
 ]
 
 _BLOCKED = 1e12
+DENSE_PAIRS = 1 << 16
+"""Up to this many measurement-track pairs an association is one dense problem (every bundled log)."""
 _ANY_FINITE = float(np.finfo(float).max)  # a gate that admits every finite cost
 
 
@@ -108,7 +114,24 @@ def assign_gated(
     by_likelihood: bool = False,
 ) -> list[tuple[int, int]]:
     """GNN pairs (measurement, track) with ``d^2 <= gate``, minimising the total d^2, or with ``by_likelihood``
-    the total ``d^2 + ln det S`` (:func:`likelihood_costs`). Arguments as in :func:`mahalanobis_squared`."""
+    the total ``d^2 + ln det S`` (:func:`likelihood_costs`). Arguments as in :func:`mahalanobis_squared`.
+
+    Up to :data:`DENSE_PAIRS` pairs it is one dense problem. Beyond, the pairs that can pass the gate come
+    from a k-d tree (:func:`~motlee_graph.tracking.gating.candidate_pairs`) and each connected group of them is
+    its own problem: the optimum is the same (groups share nothing), in memory and time near-linear in the
+    measurements and tracks while the groups stay small."""
+    if len(measurements) * len(predicted_positions) > DENSE_PAIRS:
+        return _assign_by_groups(
+            measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+        )
+    return _assign_dense(
+        measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+    )
+
+
+def _assign_dense(
+    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+):
     costs = mahalanobis_squared(measurements, measurement_covariances, predicted_positions, predicted_covariances)
     if by_likelihood:
         innovation = measurement_covariances[:, None] + predicted_covariances[None]
@@ -148,3 +171,35 @@ def assign_cascade(
         taken = {int(rows[m]) for m, _ in found}
         unassigned = [m for m in unassigned if m not in taken]
     return pairs, unassigned
+
+
+def _assign_by_groups(
+    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+):
+    rows, cols = candidate_pairs(
+        measurements, measurement_covariances, predicted_positions, predicted_covariances, gate
+    )
+    innovation = measurements[rows] - predicted_positions[cols]
+    s_inv = solve_2x2_inverse(measurement_covariances[rows] + predicted_covariances[cols])
+    inside = np.einsum("ni,nij,nj->n", innovation, s_inv, innovation) <= gate
+    rows, cols = rows[inside], cols[inside]
+    if not len(rows):
+        return []
+    m = len(measurements)
+    graph = coo_matrix((np.ones(len(rows)), (rows, m + cols)), shape=(m + len(predicted_positions),) * 2)
+    _, labels = connected_components(graph, directed=False)
+    group_of = labels[rows]
+    order = np.argsort(group_of, kind="stable")
+    pairs: list[tuple[int, int]] = []
+    for members in np.split(order, np.flatnonzero(np.diff(group_of[order])) + 1):
+        group_rows, group_cols = np.unique(rows[members]), np.unique(cols[members])
+        found = _assign_dense(
+            measurements[group_rows],
+            measurement_covariances[group_rows],
+            predicted_positions[group_cols],
+            predicted_covariances[group_cols],
+            gate,
+            by_likelihood,
+        )
+        pairs.extend((int(group_rows[a]), int(group_cols[b])) for a, b in found)
+    return sorted(pairs)

@@ -8,18 +8,22 @@ the robot's local frame [m].
   reported, velocity forgotten, position a random walk (its id kept for re-identification);
 * the rows to delete: tentative ones unobserved for ``tentative_kappa`` frames, established ones unobserved
   for ``kappa``, live ones whose position standard deviation exceeds ``max_position_std``;
+* :class:`FrameClock` and :func:`skip_frames`: a gap in the log counts as the frames it stands for;
 * :class:`DuplicateMerger`: two live tracks on top of each other for ``merge_frames`` frames are merged.
 """
 
 from __future__ import annotations
 
+from collections import deque
+
 import numpy as np
+from scipy.spatial import cKDTree
 
 from ..config import TrackerConfig
 from .association import chi2_gate, solve_2x2_inverse
 from .bank import TrackBank, position_variance
 
-__all__ = ["DuplicateMerger", "count_frame", "lose", "lost_rows"]
+__all__ = ["DuplicateMerger", "FrameClock", "count_frame", "lose", "lost_rows", "skip_frames"]
 
 
 def lost_rows(bank: TrackBank, coast_frames: int) -> np.ndarray:
@@ -47,6 +51,56 @@ def count_frame(
         (~bank.established & (bank.staleness >= cfg.tentative_kappa))
         | (bank.established & (bank.staleness >= cfg.kappa))
         | (live & (position_std > cfg.max_position_std))
+    )
+
+
+class FrameClock:
+    """The log's frame period [s], estimated from its stamps, and how many frames a longer step skips.
+
+    The track rules count frames (``coast_frames``, ``kappa``), so a gap in a log (which the spec allows) must
+    count as the frames it stands for: otherwise a track coasts with its velocity across an hour-long pause
+    and its covariance (growing with dt^3) stops being representable. The period is the median of the last
+    ``window`` ordinary steps, so dropped frames and jitter do not move it.
+    """
+
+    def __init__(self, window: int = 50, warmup: int = 5):
+        self._steps: deque[float] = deque(maxlen=window)
+        self._warmup = warmup
+        self._period: float | None = None
+
+    @property
+    def period(self) -> float | None:
+        """The estimated frame period [s], None until ``warmup`` steps were seen."""
+        return self._period
+
+    def missed(self, dt: float) -> int:
+        """Frames skipped by a step of ``dt`` [s] beyond the step itself: ``round(dt / period) - 1`` when
+        ``dt`` exceeds twice the period, else 0 (and ``dt`` is an ordinary step that updates the period)."""
+        if not dt > 0:
+            return 0
+        if self._period is not None and dt > 2.0 * self._period:
+            return int(min(round(dt / self._period), _MAX_MISSED)) - 1
+        self._steps.append(dt)
+        if len(self._steps) >= self._warmup and (self._period is None or len(self._steps) % 10 == 0):
+            self._period = float(np.median(self._steps))
+        return 0
+
+
+_MAX_MISSED = 2**40  # any gap beyond every frame count in the config; keeps the staleness an int64
+
+
+def skip_frames(bank: TrackBank, missed: int, config: TrackerConfig) -> np.ndarray:
+    """Age every track by ``missed`` frames in which nobody observed anything (a gap in the log): the
+    established ones that pass ``coast_frames`` are lost; returns the (n,) rows to delete, tentative ones past
+    ``tentative_kappa`` and established ones past ``kappa`` (the rules of :func:`count_frame`)."""
+    cfg = config
+    was_lost = lost_rows(bank, cfg.coast_frames)
+    bank.staleness = bank.staleness + missed
+    becoming_lost = lost_rows(bank, cfg.coast_frames) & ~was_lost
+    if becoming_lost.any():
+        lose(bank, becoming_lost, cfg.initial_speed_sigma)
+    return (~bank.established & (bank.staleness >= cfg.tentative_kappa)) | (
+        bank.established & (bank.staleness >= cfg.kappa)
     )
 
 
@@ -115,15 +169,17 @@ class DuplicateMerger:
             return []
         live = ~lost_rows(bank, cfg.coast_frames)
         positions = bank.states[:, :2]
-        delta = positions[:, None, :] - positions[None, :, :]
-        close = np.einsum("abi,abi->ab", delta, delta) <= cfg.merge_distance**2
-        close &= live[:, None] & live[None, :]
-        close &= ~(own_measured[:, None] & own_measured[None, :])
-        a_rows, b_rows = np.nonzero(np.triu(close, k=1))
+        # a k-d tree finds the pairs within the distance (n log n), the test is the exact one on them
+        found = cKDTree(positions).query_pairs(cfg.merge_distance * (1 + 1e-9), output_type="ndarray")
+        found = found[np.lexsort((found[:, 1], found[:, 0]))] if len(found) else found.reshape(0, 2)
+        a_rows, b_rows = found[:, 0], found[:, 1]
+        d = positions[a_rows] - positions[b_rows]
+        close = np.einsum("ni,ni->n", d, d) <= cfg.merge_distance**2
+        close &= live[a_rows] & live[b_rows] & ~(own_measured[a_rows] & own_measured[b_rows])
+        a_rows, b_rows, d = a_rows[close], b_rows[close], d[close]
         if not len(a_rows):
             return []
         s = bank.difference_covariances(a_rows, b_rows)[:, :2, :2]
-        d = delta[a_rows, b_rows]
         d2 = np.einsum("ni,nij,nj->n", d, solve_2x2_inverse(s), d)
         inside = d2 <= chi2_gate(cfg.merge_gate_probability)
         return [tuple(sorted((bank.ids[a], bank.ids[b]))) for a, b in zip(a_rows[inside], b_rows[inside], strict=True)]

@@ -1,11 +1,11 @@
 """The per-robot Kalman-Consensus filter tracker (paper Sec. III), as a two-phase pipeline per frame.
 
 Phase 1, :meth:`KCFTracker.begin_frame` (local, before talking to anyone):
-    predict every track to the frame's stamp; transform this robot's detections into its local frame
-    (head to tail); associate them with the tracks by global nearest neighbour, ranked by likelihood
-    (``d^2 + ln det S``) inside a chi-square gate on the squared Mahalanobis distance d^2, in a cascade:
-    tracks observed in the previous frame, then coasting tracks, then, for what is left, lost tracks
-    (re-identification).
+    predict every track to the frame's stamp (after a gap, aged by the frames it skipped); transform this
+    robot's detections into its local frame (head to tail); associate them with the tracks by global
+    nearest neighbour, ranked by likelihood (``d^2 + ln det S``) inside a chi-square gate on the squared
+    Mahalanobis distance d^2, in a cascade: tracks observed in the previous frame, then coasting tracks,
+    then, for what is left, lost tracks (re-identification).
 Then :meth:`KCFTracker.exchange_for` builds, for each neighbour j, the message ``(x^+, u, U, id)`` in j's
 frame (tail to tail with the current estimate of T_i^j and Sigma_i^j). Sigma_i^j enters either as white
 noise on each measurement (the paper's eqs. 2-3) or as a bias, one error common to all of them, that
@@ -41,7 +41,7 @@ from .exchange import CoObservations, Intake, NeighborSightings, alignment_polic
 from .frame import FrameState
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
-from .management import DuplicateMerger, count_frame, lost_rows
+from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, skip_frames
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, predict_tracks
@@ -77,6 +77,7 @@ class KCFTracker:
         self.mapper = TrackMapper(cfg)
         self.initiator = TrackInitiator(id_prefix or robot, cfg)
         self.merger = DuplicateMerger(cfg)
+        self.clock = FrameClock()
         self.gate_scale = 1.0
         self._frame = FrameState.before_first()
         self._frame_open = False
@@ -140,8 +141,11 @@ class KCFTracker:
             raise ValueError(f"{self.robot}: frame stamp {stamp} is older than the previous {previous}")
         self._frame_open = True
         self._co_observed = CoObservations()
-        bank, lost = self.bank, self.lost()
         dt = 0.0 if previous is None else stamp - previous
+        if missed := self.clock.missed(dt):  # a gap in the log: the frames it stands for age every track
+            self.bank.keep(~skip_frames(self.bank, missed, self.config))
+            self.mapper.keep_only(set(self.bank.ids))
+        bank, lost = self.bank, self.lost()
         predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion)
         own = self.sensing(stamp, odometry_pose, odometry_covariance, detections)
         self._frame = frame = FrameState(stamp, len(bank), own, bank.staleness.copy())
