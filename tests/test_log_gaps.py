@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import tracemalloc
 from pathlib import Path
 
 import gtsam
@@ -15,7 +16,7 @@ import pytest
 from motlee_graph.alignment.smoother import AlignmentSmoother, cap_covariance
 from motlee_graph.config import SmootherConfig, TrackerConfig
 from motlee_graph.io import LogReader, LogWriter, read_log
-from motlee_graph.io.messages import Detection
+from motlee_graph.io.messages import Detection, Detections
 from motlee_graph.replay import replay
 from motlee_graph.tracking import KCFTracker
 from motlee_graph.tracking.management import FrameClock
@@ -119,3 +120,32 @@ def test_a_log_with_a_long_gap_replays_quickly_with_valid_outputs(tmp_path, meth
     assert len(after_gap) == 30 and all(set(f.tracks) == set(result.robots) for f in after_gap)
     covariances = [np.asarray(t.covariance) for f in out.frames for m in f.tracks.values() for t in m.tracks]
     assert covariances and all(np.isfinite(c).all() for c in covariances)
+
+
+def test_ten_thousand_detections_in_one_frame_replay_in_bounded_memory(tmp_path):
+    """Each detection starts a tentative track: association and merging must not form every pair (the
+    dense problems took 2.66 GB here)."""
+    rng = np.random.default_rng(0)
+    reader = LogReader(DATA / "mobile.mcap")
+    log = tmp_path / "crowded.mcap"
+    with LogWriter(log) as writer:
+        writer.write(reader.scenario)
+        origin = None
+        for message in reader:
+            origin = message.stamp if origin is None else origin
+            k = round((message.stamp - origin) / DT)
+            if k >= 8:
+                break
+            if isinstance(message, Detections) and message.robot == "r0" and k == 2:
+                points = rng.uniform(-50, 50, (10_000, 2))
+                crowd = tuple(Detection("person", p, np.eye(2) * 0.01) for p in points)
+                message = dataclasses.replace(message, detections=crowd)
+            writer.write(message)
+    tracemalloc.start()
+    try:
+        result = replay(log, "graph", tmp_path / "out.mcap")
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert result.frames == 8
+    assert peak < 400e6, f"peak {peak / 1e6:.0f} MB"
