@@ -441,3 +441,39 @@ def test_a_row_array_that_does_not_convert_names_the_field():
     exchange = track_exchange(np.random.default_rng(34), 3, observed=[True, False, True])
     with pytest.raises(ValueError, match=r"TrackExchange r0->r1 at stamp .*: hits: expected 3 values of type int64"):
         dataclasses.replace(exchange, hits=["a", "b", "c"])
+
+
+def _id_block(ids) -> bytes:
+    """An id list without front-coding: each id sent whole."""
+    return b"".join(bytes([0, len(i)]) + i for i in ids)
+
+
+def test_duplicate_id_check_is_linear_and_names_where():
+    """The duplicate found last (worst case of the old list scan: 46 s for 40,000 ids) is found in one pass."""
+    import time
+
+    n = wire.MAX_IDS
+    ids = [f"i{k}".encode() for k in range(n - 1)] + [f"i{n - 2}".encode()]
+    payload = reheader(exchange_body(_id_block(ids), n), 1)
+    tic = time.perf_counter()
+    with pytest.raises(WireFormatError, match=rf"duplicate id 'i{n - 2}' in ids \(at \[{n - 1}\]\)"):
+        decode_message(payload)
+    assert time.perf_counter() - tic < 1.0  # the old check took 3.2 s here
+
+
+def test_ids_per_message_are_limited_with_a_clear_error():
+    n = wire.MAX_IDS + 1
+    ids = [f"i{k}".encode() for k in range(n)]
+    with pytest.raises(WireFormatError, match=rf"TrackExchange: {n} ids: a message carries at most {wire.MAX_IDS}"):
+        decode_message(reheader(exchange_body(_id_block(ids), n), 1))
+    big = track_exchange(np.random.default_rng(1), n, observed=np.zeros(n, bool))
+    with pytest.raises(WireFormatError, match=rf"TrackExchange from r0: {n} track ids; a message carries at most"):
+        encode_message(big)
+    at_limit = track_exchange(np.random.default_rng(2), wire.MAX_IDS, observed=np.zeros(wire.MAX_IDS, bool))
+    assert decode_message(encode_message(at_limit)).ids == at_limit.ids
+    landmarks = dataclasses.replace(
+        map_share(np.random.default_rng(3), 1),
+        landmarks=tuple(LandmarkEntry(f"l{k}", np.zeros(2), np.eye(2), 1.0, 1) for k in range(wire.MAX_IDS + 1)),
+    )
+    with pytest.raises(WireFormatError, match="MapShare from r2: 10001 landmark ids; a message carries at most"):
+        encode_message(landmarks)

@@ -59,8 +59,8 @@ Hello body::
 
 Decoding checks everything and raises :class:`WireFormatError` (a ``ValueError``) saying what is wrong and
 where: magic, version, type, the length field, truncation and trailing bytes, UTF-8, empty or duplicate
-ids, front-coding, bit padding, varint overflow, unknown flag bits, and non-finite numbers (only the
-measurements of unobserved rows may be NaN, and only when flag 8 sends them).
+ids, more than :data:`MAX_IDS` ids, front-coding, bit padding, varint overflow, unknown flag bits, and
+non-finite numbers (only the measurements of unobserved rows may be NaN, and only when flag 8 sends them).
 
 Versioning: a decoder accepts only the versions it knows (:data:`SUPPORTED_VERSIONS`); a change of layout
 bumps :data:`WIRE_VERSION` and keeps decoding the older versions. Version 2 added flag 64 (the bias
@@ -79,6 +79,7 @@ from .messages import Hello, LandmarkEntry, MapShare, TrackExchange
 __all__ = [
     "HEADER_SIZE",
     "MAGIC",
+    "MAX_IDS",
     "MESSAGE_TYPES",
     "SUPPORTED_VERSIONS",
     "WIRE_VERSION",
@@ -117,6 +118,9 @@ _MS_OBS_FULL = 4
 _MS_FLAGS = _MS_ODOM_FULL | _MS_COV_FULL | _MS_OBS_FULL
 
 _MAX_STR = 255
+MAX_IDS = 10_000
+"""Most track ids in a TrackExchange, and landmark ids in a MapShare (a real frame carries tens): more is
+refused by the encoder and the decoder with a :class:`WireFormatError`, before anything is allocated."""
 _NAN_BITS = np.array([np.nan]).view(np.uint64)[0]
 
 
@@ -189,6 +193,11 @@ def _utf8(text: str, what: str) -> bytes:
     return data
 
 
+def _check_count(n: int, where: str, what: str) -> None:
+    if n > MAX_IDS:
+        raise WireFormatError(f"{where}: {n} {what}; a message carries at most {MAX_IDS} (wire.MAX_IDS)")
+
+
 def _symmetric(matrices: np.ndarray) -> bool:
     """Every matrix of the (n, k, k) stack is bitwise symmetric (NaN patterns included)."""
     bits = np.ascontiguousarray(matrices, dtype=np.float64).view(np.uint64)
@@ -251,6 +260,7 @@ def _encode_track_exchange(message: TrackExchange, w: _Writer) -> None:
     w.u8(flags)
     if message.odometry is not None:
         w.f64([message.odometry.x, message.odometry.y, message.odometry.theta])
+    _check_count(n, f"TrackExchange from {message.sender}", "track ids")
     if len(set(message.ids)) != n:
         raise WireFormatError(f"TrackExchange from {message.sender}: duplicate track ids")
     w.ids(message.ids, "ids")
@@ -293,6 +303,7 @@ def _encode_map_share(message: MapShare, w: _Writer) -> None:
     w.f64(_pack_matrices(odom, odom_full))
     w.u32(n)
     ids = [e.id for e in entries]
+    _check_count(n, f"MapShare from {message.sender}", "landmark ids")
     if len(set(ids)) != n:
         raise WireFormatError(f"MapShare from {message.sender}: duplicate landmark ids")
     w.ids(ids, "landmark ids")
@@ -380,7 +391,12 @@ class _Reader:
             raise self.error(f"{what} is not valid UTF-8 ({error.reason} at byte {error.start})") from None
 
     def ids(self, count: int, what: str) -> tuple[str, ...]:
+        # linear: each id is checked against a set of those before it as it is read (a list scan per id was
+        # quadratic, 46 s for 40,000 ids on the transport's callback thread)
+        if count > MAX_IDS:
+            raise self.error(f"{count} {what}: a message carries at most {MAX_IDS}")
         out = []
+        seen: set[bytes] = set()
         previous = b""
         for index in range(count):
             shared, length = struct.unpack("<BB", self.take(2, f"{what}[{index}] prefix"))
@@ -389,11 +405,12 @@ class _Reader:
             data = previous[:shared] + self.take(length, f"{what}[{index}]")
             if not data:
                 raise self.error(f"{what}[{index}] is empty")
-            out.append(self._utf8(data, f"{what}[{index}]"))
+            text = self._utf8(data, f"{what}[{index}]")
+            if data in seen:
+                raise self.error(f"duplicate id {text!r} in {what} (at [{index}])")
+            seen.add(data)
+            out.append(text)
             previous = data
-        if len(set(out)) != len(out):
-            duplicate = next(i for i in out if out.count(i) > 1)
-            raise self.error(f"duplicate id {duplicate!r} in {what}")
         return tuple(out)
 
     def bits(self, count: int, what: str) -> np.ndarray:
