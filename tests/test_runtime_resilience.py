@@ -167,6 +167,7 @@ def test_bad_peers_do_not_disturb_a_running_team(log3, workspace):
             zenoh = ZenohSettings(
                 listen=(f"tcp/127.0.0.1:{ports[robot]}",),
                 connect=tuple(f"tcp/127.0.0.1:{ports[n]}" for n in scenario.neighbors(robot)),
+                insecure=True,
             )
             options = NodeOptions(
                 robot, log3, workspace / f"bad_{robot}.mcap", method="none", config=NO_DEADLINE, zenoh=zenoh, pace=4.0
@@ -181,7 +182,7 @@ def test_bad_peers_do_not_disturb_a_running_team(log3, workspace):
     rogue = ZenohTransport(
         Scenario(name=scenario.name, robots=("mallory",), rate_hz=10.0, object_class="person"),
         "mallory",
-        ZenohSettings(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports.values())),
+        ZenohSettings(connect=tuple(f"tcp/127.0.0.1:{p}" for p in ports.values()), insecure=True),
     )
     valid = encode_message(Hello("mallory", 1.0))
     wrong_version = valid[:2] + b"\x09" + valid[3:]

@@ -78,11 +78,15 @@ def tls(port: int) -> str:
 @pytest.mark.parametrize("acl", [False, True])
 def test_mutual_tls_team_and_an_impostor(pki, acl):
     p0, p1, pm = free_ports(3)
-    a = ZenohTransport(SCENARIO, "r0", ZenohSettings((tls(p0),), (tls(p1),), config_file=config_file(pki, "r0", acl)))
+    a = ZenohTransport(
+        SCENARIO, "r0", ZenohSettings((tls(p0),), (tls(p1),), config_file=config_file(pki, "r0", acl), insecure=True)
+    )
     b = mallory = None
     try:
         b = ZenohTransport(
-            SCENARIO, "r1", ZenohSettings((tls(p1),), (tls(p0),), config_file=config_file(pki, "r1", acl))
+            SCENARIO,
+            "r1",
+            ZenohSettings((tls(p1),), (tls(p0),), config_file=config_file(pki, "r1", acl), insecure=True),
         )
         assert a.wait_for_neighbors(15) == {"r1"} and b.wait_for_neighbors(15) == {"r0"}
         a.publish(Hello("r0", 1.0))
@@ -115,9 +119,13 @@ def test_mutual_tls_team_and_an_impostor(pki, acl):
 
 def test_plain_tcp_peer_cannot_join_a_tls_team(pki):
     p0, p1 = free_ports(2)
-    a = ZenohTransport(SCENARIO, "r0", ZenohSettings((tls(p0),), (), config_file=config_file(pki, "r0", True)))
+    a = ZenohTransport(
+        SCENARIO, "r0", ZenohSettings((tls(p0),), (), config_file=config_file(pki, "r0", True), insecure=True)
+    )
     try:
-        b = ZenohTransport(SCENARIO, "r1", ZenohSettings((f"tcp/127.0.0.1:{p1}",), (f"tcp/localhost:{p0}",)))
+        b = ZenohTransport(
+            SCENARIO, "r1", ZenohSettings((f"tcp/127.0.0.1:{p1}",), (f"tcp/localhost:{p0}",), insecure=True)
+        )
         try:
             assert b.wait_for_neighbors(2) == set()
         finally:

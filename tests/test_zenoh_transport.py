@@ -27,7 +27,9 @@ SCENARIO = Scenario(
 
 
 def settings(listen: int, *connect: int) -> ZenohSettings:
-    return ZenohSettings(listen=(f"tcp/127.0.0.1:{listen}",), connect=tuple(f"tcp/127.0.0.1:{p}" for p in connect))
+    return ZenohSettings(
+        listen=(f"tcp/127.0.0.1:{listen}",), connect=tuple(f"tcp/127.0.0.1:{p}" for p in connect), insecure=True
+    )
 
 
 def wait_for(condition, timeout: float = 10.0) -> bool:

@@ -14,9 +14,16 @@ bandwidth, it keeps to the scenario's communication graph, and each (sender, rec
 stream (one subscriber, one link): the frame barrier relies on that (:mod:`motlee_graph.runtime.barrier`).
 Publishers are reliable and block rather than drop when a queue is full.
 
+Authentication (:mod:`motlee_graph.transport.auth`): with ``ZenohSettings.keys`` every message goes out in
+an envelope signed with this robot's Ed25519 key, and an incoming one is opened with its sender's public key
+before anything else is read: an unsigned, forged, misdirected or replayed message is rejected as
+``unauthenticated`` or ``replayed`` and never attributed to the robot it claims to be from. Without keys a
+transport refuses to open unless ``ZenohSettings.insecure`` says so.
+
 Incoming samples are checked before the node sees them: the key must be ``motlee/T/<me>/<kind>/<sender>``,
-the payload must decode (:class:`~motlee_graph.transport.wire.WireFormatError` otherwise; a wrong format version is
-counted apart), the sender must be a robot of the scenario and a neighbour, must match the key, and the type
+the envelope must be signed by that sender (unless insecure), the payload must decode
+(:class:`~motlee_graph.transport.wire.WireFormatError` otherwise; a wrong format version is counted
+apart), the sender must be a robot of the scenario and a neighbour, must match the key, and the type
 must match the kind. Rejections are counted in :attr:`ZenohTransport.rejected` by reason and logged; they
 never raise into the node. Fault injection (:mod:`motlee_graph.runtime.faults`) is applied here, on arrival.
 
@@ -40,6 +47,7 @@ from pathlib import Path
 
 from ..extras import require
 from ..io.messages import Scenario
+from .auth import AuthError, Signer, Verifier, load_team_keys
 from .base import Transport
 from .messages import Hello, MapShare, TrackExchange
 from .wire import SUPPORTED_VERSIONS, WireFormatError, decode_message, encode_message, peek_header
@@ -79,6 +87,10 @@ class ZenohSettings:
     ``config_file``: a Zenoh JSON5 config used as the base (TLS, access control, ...); the options above
     are written over it only when given (endpoints non-empty; scouting is always set).
     ``team``: the key-expression namespace; None means the scenario's name.
+    ``keys``: the directory of this robot's private key and the team's public keys
+    (:mod:`motlee_graph.transport.auth`); every message is then signed and checked.
+    ``insecure``: run without keys (anyone who reaches the network can speak for any robot); a transport
+    without ``keys`` refuses to open unless this is set.
     """
 
     listen: tuple[str, ...] = ()
@@ -86,6 +98,8 @@ class ZenohSettings:
     multicast_scouting: bool = False
     config_file: str | None = None
     team: str | None = None
+    keys: str | None = None
+    insecure: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "listen", tuple(self.listen))
@@ -176,6 +190,17 @@ class ZenohTransport(Transport):
         for name in scenario.robots:
             _check_chunk(name, "robot name")
         self.neighbors = tuple(scenario.neighbors(robot))
+        if settings.keys is not None:
+            keys = load_team_keys(settings.keys, robot, self.neighbors)
+            self._signer, self._verifier = Signer(keys), Verifier(keys)
+        elif settings.insecure:
+            self._signer = self._verifier = None
+            logger.warning("%s: running WITHOUT authentication (insecure): any peer can speak for any robot", robot)
+        else:
+            raise ValueError(
+                f"{robot}: refusing to join the team unauthenticated: give the team's keys (--keys DIR, "
+                "ZenohSettings.keys) or ask for an insecure run explicitly (--insecure)"
+            )
         self.settings = settings
         self.faults = faults
         self._cond = threading.Condition()
@@ -190,6 +215,7 @@ class ZenohTransport(Transport):
         self.rejected: Counter[str] = Counter()
         self.lost: Counter[str] = Counter()
         self.bytes_sent: Counter[str] = Counter()
+        self.envelope_bytes_sent = 0
         self.messages_sent: Counter[str] = Counter()
         self.bytes_received = 0
         self.messages_received: Counter[str] = Counter()
@@ -227,13 +253,19 @@ class ZenohTransport(Transport):
             publisher = self._publishers.get((target, kind))
             if publisher is None:
                 raise ValueError(f"{self.robot}: {target!r} is not a neighbour")
-            publisher.put(payload)
+            sealed = self._seal(message_key(self.team, target, kind, self.robot), payload)
+            publisher.put(sealed)
+            with self._cond:
+                self.envelope_bytes_sent += len(sealed) - len(payload)
         self.bytes_sent[kind] += len(payload) * len(targets)
         self.messages_sent[kind] += len(targets)
 
-    def publish_raw(self, key: str, payload: bytes) -> None:
-        """Put raw bytes on any key (for tests of misbehaving peers)."""
-        self._session.put(key, payload)
+    def _seal(self, key: str, payload: bytes) -> bytes:
+        return payload if self._signer is None else self._signer.seal(key, payload)
+
+    def publish_raw(self, key: str, payload: bytes, *, sign: bool = False) -> None:
+        """Put raw bytes on any key (for tests of misbehaving peers); ``sign``: in this robot's envelope."""
+        self._session.put(key, self._seal(key, payload) if sign else payload)
 
     # ------------------------------------------------------------------------------------------ receiving
 
@@ -254,8 +286,8 @@ class ZenohTransport(Transport):
             self._reject("internal error", key, repr(error))
 
     def _accept(self, key: str, payload: bytes) -> None:
-        # One function on purpose: a sequence of guards (key, kind, decoding, sender, neighbourhood, message
-        # kind, receiver), each rejecting with its own reason, in the order a message is checked.
+        # One function on purpose: a sequence of guards (key, kind, envelope, decoding, sender, neighbourhood,
+        # message kind, receiver), each rejecting with its own reason, in the order a message is checked.
         parts = key.split("/")
         if len(parts) != 5 or parts[0] != KEY_ROOT or parts[1] != self.team or parts[2] != self.robot:
             self._reject("bad key", key, "expected motlee/<team>/<receiver>/<kind>/<sender>")
@@ -266,6 +298,12 @@ class ZenohTransport(Transport):
             return
         with self._cond:
             self.bytes_received += len(payload)
+        if self._verifier is not None:
+            try:
+                payload = self._verifier.open(key, key_sender, payload)
+            except AuthError as error:
+                self._reject(error.reason, key, str(error))
+                return
         try:
             version, _, _ = peek_header(payload)
         except WireFormatError as error:
@@ -429,6 +467,7 @@ class ZenohTransport(Transport):
                 "bytes_sent": dict(self.bytes_sent),
                 "messages_sent": dict(self.messages_sent),
                 "bytes_received": self.bytes_received,
+                "envelope_bytes_sent": self.envelope_bytes_sent,
                 "messages_received": dict(self.messages_received),
                 "rejected": dict(self.rejected),
                 "lost": dict(self.lost),
