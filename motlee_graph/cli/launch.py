@@ -59,7 +59,7 @@ def run(args: argparse.Namespace) -> int:
     import json
     from pathlib import Path
 
-    from ..runtime.launcher import CrashPlan, LaunchOptions, PartitionPlan, launch
+    from ..runtime.launcher import CrashPlan, LaunchError, LaunchInterrupted, LaunchOptions, PartitionPlan, launch
 
     options = LaunchOptions(
         log=Path(args.log),
@@ -75,7 +75,14 @@ def run(args: argparse.Namespace) -> int:
         zenoh_config=args.zenoh_config,
         verbose=args.verbose,
     )
-    result = launch(options)
+    try:
+        result = launch(options)
+    except LaunchInterrupted as interrupt:
+        print(f"motlee-graph launch: {interrupt.summary}", file=sys.stderr)
+        return 128 + interrupt.signum
+    except LaunchError as error:  # one line: the nodes' logs hold the details
+        print(f"motlee-graph launch: error: {error.summary}", file=sys.stderr)
+        return 1
     if args.json:
         print(
             json.dumps(

@@ -83,9 +83,9 @@ def register(subparsers) -> None:
             "docs/distributed.md."
         ),
         examples=(
-            "motlee-graph node --robot r0 --log data/static.mcap --output out/r0.mcap "
+            "motlee-graph node --robot r0 --log data/static.mcap --output out/r0.mcap --keys keys/ "
             "--listen tcp/127.0.0.1:7447 --connect tcp/127.0.0.1:7448",
-            "motlee-graph node --robot r1 --log data/static.mcap --output out/r1.mcap "
+            "motlee-graph node --robot r1 --log data/static.mcap --output out/r1.mcap --keys keys/ "
             "--listen tcp/127.0.0.1:7448 --connect tcp/127.0.0.1:7447",
         ),
     )
@@ -111,6 +111,17 @@ def register(subparsers) -> None:
     )
     parser.add_argument(
         "--zenoh-config", metavar="FILE", help="a Zenoh JSON5 config as the base (TLS, access control, ...)"
+    )
+    parser.add_argument(
+        "--keys",
+        metavar="DIR",
+        help="the team's keys: DIR/<robot>.key (this robot's private key, mode 0600) and DIR/<peer>.pub for every "
+        "neighbour; every message is signed and checked (see docs/distributed.md)",
+    )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="run without --keys: unauthenticated, any peer on the network can speak for any robot",
     )
     parser.add_argument("--scouting", action="store_true", help="enable Zenoh multicast scouting (off by default)")
     parser.add_argument("--team", help="key-expression namespace motlee/<team>/... (default: the scenario's name)")
@@ -180,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
             multicast_scouting=args.scouting,
             config_file=args.zenoh_config,
             team=args.team,
+            keys=args.keys,
+            insecure=args.insecure,
         ),
         faults=faults,
         pace=args.pace,

@@ -14,6 +14,16 @@ is given, starts it again that many seconds later as its next generation (it rej
 
 Node files go to ``WORKDIR`` (default ``OUT.nodes/`` beside OUT): ``<robot>.mcap`` (``<robot>.g<n>.mcap`` for
 restarts), their ``.stats.json`` and the node's log output ``.log``.
+
+Authentication: the launch makes a fresh Ed25519 key pair per robot in ``WORKDIR/keys/`` (directory 0700,
+private keys 0600; :mod:`motlee_graph.transport.auth`), passes each node the directory's path (never key
+material on a command line, which ``ps`` shows) and removes the directory when the team is done.
+
+Lifecycle: SIGTERM and SIGINT to the launcher are forwarded to every node's process group, the launcher
+waits for them (then kills what is left) and raises :class:`LaunchInterrupted`. A node that dies (any exit
+but 0 or a planned crash) does not stop the others: the team runs on without it, and at the end the
+outputs, the dead node's journal included, are merged into OUT with run metadata ``incomplete`` naming the
+dead node and its exit status; then :class:`LaunchError` is raised (its ``result`` holds the merge).
 """
 
 from __future__ import annotations
@@ -21,10 +31,12 @@ from __future__ import annotations
 import json
 import logging
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -35,6 +47,7 @@ from ..extras import require
 from ..io import LogReader
 from ..io.frames import config_path as config_beside
 from ..io.frames import journal_path
+from ..transport.auth import generate_keys
 from ..transport.zenoh import ZENOH_FEATURE
 from .faults import FaultConfig, Partition
 from .node import stats_path
@@ -43,6 +56,7 @@ from .output import MergeResult, merge_outputs
 __all__ = [
     "CrashPlan",
     "LaunchError",
+    "LaunchInterrupted",
     "LaunchOptions",
     "LaunchResult",
     "PartitionPlan",
@@ -57,9 +71,25 @@ logger = logging.getLogger(__name__)
 class LaunchError(RuntimeError):
     """A node failed or the team did not finish in time; says which and shows the end of its log.
 
-    ``pids`` lists every process the launch started (all of them terminated by the time this is raised)."""
+    ``summary`` is the first line of the message (what a command line prints). ``pids`` lists every process
+    the launch started (all of them ended by the time this is raised). ``result`` is the
+    :class:`LaunchResult` of the merge of the nodes that ran, marked incomplete, when a node died and
+    others left outputs; None otherwise (no output was written)."""
 
     pids: tuple[int, ...] = ()
+    result: LaunchResult | None = None
+
+    @property
+    def summary(self) -> str:
+        return str(self).splitlines()[0] if str(self) else type(self).__name__
+
+
+class LaunchInterrupted(LaunchError):
+    """The launcher got SIGTERM or SIGINT (``signum``); every node was stopped, no output was written."""
+
+    def __init__(self, signum: int):
+        super().__init__(f"interrupted by {signal.Signals(signum).name}; every node was stopped")
+        self.signum = signum
 
 
 @dataclass(frozen=True)
@@ -144,7 +174,8 @@ class LaunchResult:
     config_path: Path
     workdir: Path
     wall_time: float
-    merge: MergeResult
+    merge: MergeResult | None
+    """None when no node left an output (every node died; see :class:`LaunchError`)."""
     nodes: tuple[dict, ...]
     pids: tuple[int, ...] = ()
 
@@ -230,12 +261,12 @@ class _Run:
     exited: float | None = None
 
 
-def _terminate(runs: list[_Run], grace: float = 3.0) -> None:
-    """SIGTERM every process group still running, then SIGKILL what is left after ``grace`` seconds."""
+def _terminate(runs: list[_Run], grace: float = 3.0, signum: int = signal.SIGTERM) -> None:
+    """Send ``signum`` to every process group still running, then SIGKILL what is left after ``grace`` s."""
     live = [r for r in runs if r.process.poll() is None]
     for run in live:
         try:
-            os.killpg(run.process.pid, signal.SIGTERM)
+            os.killpg(run.process.pid, signum)
         except ProcessLookupError:
             pass
     deadline = time.monotonic() + grace
@@ -283,11 +314,12 @@ def _node_command(
     crash_at: float | None,
     endpoint: dict[str, str],
     config_path: Path,
+    keys: Path,
 ) -> list[str]:
-    """The ``motlee-graph node`` command line of one robot's process."""
+    """The ``motlee-graph node`` command line of one robot's process (the keys by directory, never by value)."""
     args = [options.python, "-m", "motlee_graph", *["-v"] * options.verbose]
     args += ["node", "--robot", robot, "--log", str(options.log), "--transport", "zenoh"]
-    args += ["--output", str(out), "--method", options.method, "--config", str(config_path)]
+    args += ["--output", str(out), "--method", options.method, "--config", str(config_path), "--keys", str(keys)]
     args += ["--listen", endpoint[robot]]
     for neighbor in scenario.neighbors(robot):
         args += ["--connect", endpoint[neighbor]]
@@ -327,27 +359,73 @@ def _collect(runs: list[_Run]) -> tuple[dict[str, list[Path]], list[dict]]:
     return outputs, nodes
 
 
-def launch(options: LaunchOptions) -> LaunchResult:
-    """Run the team of ``options.log`` as one process per robot and merge their outputs into ``options.output``.
+def _exit_status(code: int) -> str:
+    """``code 2``, or ``signal SIGKILL`` for a process a signal ended (Popen's negative return codes)."""
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"code {code}"
 
-    The supervision loop is one piece on purpose: it starts the nodes, restarts the planned crashes, fails
-    on the first node that exits otherwise, and always ends every process it started."""
-    started = time.monotonic()
-    require("zenoh", "zenoh", ZENOH_FEATURE)  # here, not in every child process
-    cfg = load_config(options.config)
-    scenario = LogReader(options.log, groundtruth=False).scenario
-    robots = scenario.robots
-    _check_plans(options, robots)
+
+class _Signals:
+    """While a launch runs in the main thread, the first SIGTERM or SIGINT raises :class:`LaunchInterrupted`
+    in it (so that the ``finally`` of :func:`launch` stops every node); later ones are ignored, so that they
+    cannot cut that cleanup short. The previous handlers come back after."""
+
+    def __enter__(self):
+        self._previous = {}
+        self._fired = False
+        if threading.current_thread() is threading.main_thread():
+            for signum in (signal.SIGTERM, signal.SIGINT):
+                self._previous[signum] = signal.signal(signum, self._raise)
+        return self
+
+    def _raise(self, signum, frame):
+        if not self._fired:
+            self._fired = True
+            raise LaunchInterrupted(signum)
+
+    def quiet(self) -> None:
+        """From now on (the cleanup), signals are ignored."""
+        self._fired = True
+
+    def __exit__(self, *exc):
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+
+
+def _prepare(options: LaunchOptions, robots) -> tuple[Path, Path, Path]:
+    """The node directory, the resolved config beside OUT, and a fresh key directory for the team."""
     output = options.output
     output.parent.mkdir(parents=True, exist_ok=True)
     workdir = options.workdir or output.with_name(output.name + ".nodes")
     workdir.mkdir(parents=True, exist_ok=True)
     config_path = config_beside(output)
-    dump_yaml(cfg, config_path)
+    dump_yaml(load_config(options.config), config_path)
+    keys = workdir / "keys"
+    shutil.rmtree(keys, ignore_errors=True)  # keys of an earlier launch into this directory
+    generate_keys(keys, robots)
+    return workdir, config_path, keys
+
+
+def launch(options: LaunchOptions) -> LaunchResult:
+    """Run the team of ``options.log`` as one process per robot and merge their outputs into ``options.output``.
+
+    The supervision loop is one piece on purpose: it starts the nodes, restarts the planned crashes, notes
+    every node that dies otherwise (the others go on), and always ends every process it started."""
+    started = time.monotonic()
+    require("zenoh", "zenoh", ZENOH_FEATURE)  # here, not in every child process
+    scenario = LogReader(options.log, groundtruth=False).scenario
+    robots = scenario.robots
+    _check_plans(options, robots)
+    workdir, config_path, keys = _prepare(options, robots)
     ports = dict(zip(robots, free_ports(len(robots), options.host), strict=True))
     endpoint = {r: f"tcp/{options.host}:{p}" for r, p in ports.items()}
     crash_of = {plan.robot: plan for plan in options.crashes}
     runs: list[_Run] = []
+    failures: list[tuple[_Run, int]] = []
 
     def start(robot: str, generation: int) -> _Run:
         name = robot if generation == 0 else f"{robot}.g{generation}"
@@ -357,7 +435,7 @@ def launch(options: LaunchOptions) -> LaunchResult:
         log_file = workdir / f"{name}.log"
         plan = crash_of.get(robot)
         crash_at = plan.at if plan is not None and generation == 0 else None
-        command = _node_command(options, scenario, robot, generation, out, crash_at, endpoint, config_path)
+        command = _node_command(options, scenario, robot, generation, out, crash_at, endpoint, config_path, keys)
         with log_file.open("w") as stream:
             process = subprocess.Popen(
                 command,
@@ -373,47 +451,61 @@ def launch(options: LaunchOptions) -> LaunchResult:
         return run
 
     restarts: list[tuple[float, str, int]] = []
+    forward = signal.SIGTERM
     try:
-        for robot in robots:
-            start(robot, 0)
-        while True:
-            now = time.monotonic()
-            if options.timeout is not None and now - started > options.timeout:
-                running = [r.robot for r in runs if r.process.poll() is None]
-                raise LaunchError(f"the team did not finish within {options.timeout:.0f} s (still running: {running})")
-            for due, robot, generation in [r for r in restarts if r[0] <= now]:
-                restarts.remove((due, robot, generation))
-                start(robot, generation)
-            for run in runs:
-                if run.exited is not None or run.process.poll() is None:
-                    continue
-                run.exited = now
-                code = run.process.returncode
-                if code == 0:
-                    logger.info("%s (generation %d) finished", run.robot, run.generation)
-                    continue
-                if code == -signal.SIGKILL and run.crash_at is not None:
-                    plan = crash_of[run.robot]
-                    logger.info("%s crashed as planned at %.1f s of the log", run.robot, plan.at)
-                    if plan.restart_after is not None:
-                        restarts.append((now + plan.restart_after, run.robot, run.generation + 1))
-                    continue
-                raise LaunchError(
-                    f"node {run.robot} (generation {run.generation}) exited with code {code}; "
-                    f"end of {run.log_file}:\n{_tail(run.log_file)}"
-                )
-            if not restarts and all(r.process.poll() is not None for r in runs):
-                break
-            time.sleep(0.05)
+        with _Signals() as signals:
+            try:
+                for robot in robots:
+                    start(robot, 0)
+                while True:
+                    now = time.monotonic()
+                    if options.timeout is not None and now - started > options.timeout:
+                        running = [r.robot for r in runs if r.process.poll() is None]
+                        raise LaunchError(
+                            f"the team did not finish within {options.timeout:.0f} s (still running: {running})"
+                        )
+                    for due, robot, generation in [r for r in restarts if r[0] <= now]:
+                        restarts.remove((due, robot, generation))
+                        start(robot, generation)
+                    for run in runs:
+                        if run.exited is not None or run.process.poll() is None:
+                            continue
+                        run.exited = now
+                        code = run.process.returncode
+                        if code == 0:
+                            logger.info("%s (generation %d) finished", run.robot, run.generation)
+                        elif code == -signal.SIGKILL and run.crash_at is not None:
+                            plan = crash_of[run.robot]
+                            logger.info("%s crashed as planned at %.1f s of the log", run.robot, plan.at)
+                            if plan.restart_after is not None:
+                                restarts.append((now + plan.restart_after, run.robot, run.generation + 1))
+                        else:
+                            logger.error(
+                                "node %s (generation %d) exited with %s; the others go on",
+                                run.robot,
+                                run.generation,
+                                _exit_status(code),
+                            )
+                            failures.append((run, code))
+                    if not restarts and all(r.process.poll() is not None for r in runs):
+                        break
+                    time.sleep(0.05)
+            except LaunchInterrupted as interrupt:
+                forward = interrupt.signum
+                raise
+            finally:
+                signals.quiet()
+                _terminate(runs, signum=forward)
     except LaunchError as error:
         error.pids = tuple(r.process.pid for r in runs)
         raise
     finally:
-        _terminate(runs)
+        shutil.rmtree(keys, ignore_errors=True)  # the keys of a local run are good for this run only
     outputs, nodes = _collect(runs)
-    merge = merge_outputs(options.log, outputs, output)
-    return LaunchResult(
-        output=output,
+    incomplete = "; ".join(f"{r.robot} (generation {r.generation}) exited with {_exit_status(c)}" for r, c in failures)
+    merge = merge_outputs(options.log, outputs, options.output, incomplete=incomplete or None) if outputs else None
+    result = LaunchResult(
+        output=options.output,
         config_path=config_path,
         workdir=workdir,
         wall_time=time.monotonic() - started,
@@ -421,3 +513,23 @@ def launch(options: LaunchOptions) -> LaunchResult:
         nodes=tuple(nodes),
         pids=tuple(r.process.pid for r in runs),
     )
+    if failures:
+        raise _node_failure(failures, result)
+    return result
+
+
+def _node_failure(failures: list[tuple[_Run, int]], result: LaunchResult) -> LaunchError:
+    """The error of a launch in which nodes died: one summary line, then the end of the first one's log."""
+    first = failures[0][0]
+    merged = (
+        f"the other nodes' outputs are merged into {result.output}, marked incomplete"
+        if result.merge is not None
+        else "no node left an output, nothing was merged"
+    )
+    names = ", ".join(f"{r.robot} (generation {r.generation}) exited with {_exit_status(c)}" for r, c in failures)
+    error = LaunchError(
+        f"node {names}; {merged}; see {first.log_file}\nend of {first.log_file}:\n{_tail(first.log_file)}"
+    )
+    error.pids = result.pids
+    error.result = result
+    return error

@@ -6,7 +6,8 @@ A node writes its output with :class:`~motlee_graph.io.frames.FrameWriter` and a
 :func:`merge_outputs` writes the team's output: the LOG's ``/scenario``, then per LOG frame every robot's
 odometry (copied from LOG, so that a frame in which a robot was down still has it), tracks and alignments,
 in the order the in-process replay writes them. When a robot ran more than once (restarts), a frame is taken
-from its newest run that has it.
+from its newest run that has it. A merge of a team in which a node died carries the run metadata
+``incomplete`` (which node, its exit status), so that it never passes for a whole run.
 """
 
 from __future__ import annotations
@@ -113,13 +114,21 @@ def _by_frame(node: NodeOutput, robot: str, frame_of) -> tuple[dict[int, Tracks]
     return tracks, alignments
 
 
-def merge_outputs(log: str | Path, outputs: Mapping[str, Sequence[str | Path]], output: str | Path) -> MergeResult:
+def merge_outputs(
+    log: str | Path,
+    outputs: Mapping[str, Sequence[str | Path]],
+    output: str | Path,
+    *,
+    incomplete: str | None = None,
+) -> MergeResult:
     """Merge node outputs into one spec output for LOG.
 
     Args:
         log: the input log (its ``/scenario`` and odometry are copied).
         outputs: per robot, its node output files, oldest run first.
         output: the merged MCAP file.
+        incomplete: why the team's run is incomplete (e.g. a node that died), stored as the run metadata
+            ``incomplete`` of the output (:func:`~motlee_graph.io.read_run_metadata`); None for a whole run.
     """
     robots = LogReader(log, groundtruth=False).scenario.robots
     data = read_log(log, groundtruth=False, topics=[f"/{r}/odometry" for r in robots])
@@ -150,7 +159,10 @@ def merge_outputs(log: str | Path, outputs: Mapping[str, Sequence[str | Path]], 
     out_path = Path(output)
     # the merged output says which method made it when every node output agrees
     methods = {_recorded_method(p) for paths in outputs.values() for p in paths} - {None}
-    writer = FrameWriter(out_path, scenario, run={"method": methods.pop()} if len(methods) == 1 else None)
+    run = {"method": methods.pop()} if len(methods) == 1 else {}
+    if incomplete:
+        run["incomplete"] = incomplete
+    writer = FrameWriter(out_path, scenario, run=run or None)
     try:
         for index, frame in enumerate(data.frames):
             reports = [FrameReport(tracks[r].get(index), tuple(alignments[r].get(index, ()))) for r in scenario.robots]
