@@ -28,6 +28,7 @@ from .io.messages import Detections, FrameAlignment, Odometry, Pose, Scenario, T
 from .mapping import LandmarkMap
 from .tracking import KCFTracker
 from .transport.messages import Hello, MapShare, TrackExchange
+from .transport.validation import message_problem
 from .types import AlignerInput, Sightings
 
 __all__ = ["FrameOutput", "MessageRejected", "Robot"]
@@ -159,6 +160,18 @@ class Robot:
         if sender not in self.neighbors:
             raise MessageRejected(
                 f"unknown sender: {sender!r} is not a neighbour of {self.name} ({list(self.neighbors)})"
+            )
+        problem = message_problem(message)
+        if problem is not None:
+            raise MessageRejected(f"bad values: {type(message).__name__} from {sender}: {problem}")
+        if (
+            not isinstance(message, TrackExchange)
+            and self._frame_open
+            and message.stamp > self._stamp + _STAMP_TOLERANCE
+        ):
+            raise MessageRejected(
+                f"future stamp: {type(message).__name__} from {sender} for stamp {message.stamp:.6f}, "
+                f"current frame is {self._stamp:.6f}"
             )
         if isinstance(message, Hello):
             self.tracker.mappings = {k: v for k, v in self.tracker.mappings.items() if k[0] != sender}

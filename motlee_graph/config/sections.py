@@ -411,9 +411,20 @@ class NodeConfig:
 
     frame_deadline: float = 0.5
     """Network transports: wait at most this long [s] for neighbours' messages of a frame."""
+    stamp_window: float = 10.0
+    """A neighbour's message stamped more than this [s of log time] before or after the node's current frame
+    (or outside the log's span by as much) is rejected as bad: honest neighbours are within a few frames."""
+    bad_message_limit: int = 3
+    """After this many bad messages (values or stamps) from one neighbour, it is isolated."""
+    isolation_period: float = 10.0
+    """An isolated neighbour is ignored (and not waited for) for this long [s of log time]; then it is heard
+    again with a clean slate, and isolated again after as many bad messages."""
 
     def __post_init__(self):
         require(self.frame_deadline > 0, "frame_deadline", "must be > 0")
+        require(self.stamp_window > 0, "stamp_window", "must be > 0")
+        require(self.bad_message_limit >= 1, "bad_message_limit", "must be >= 1")
+        require(self.isolation_period >= 0, "isolation_period", "must be >= 0")
 
 
 @dataclass(frozen=True)

@@ -96,3 +96,6 @@ alignment:
   output_period: 1.0
 node:
   frame_deadline: 0.5
+  stamp_window: 10.0
+  bad_message_limit: 3
+  isolation_period: 10.0
