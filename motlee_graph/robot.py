@@ -164,15 +164,6 @@ class Robot:
         problem = message_problem(message)
         if problem is not None:
             raise MessageRejected(f"bad values: {type(message).__name__} from {sender}: {problem}")
-        if (
-            not isinstance(message, TrackExchange)
-            and self._frame_open
-            and message.stamp > self._stamp + _STAMP_TOLERANCE
-        ):
-            raise MessageRejected(
-                f"future stamp: {type(message).__name__} from {sender} for stamp {message.stamp:.6f}, "
-                f"current frame is {self._stamp:.6f}"
-            )
         if isinstance(message, Hello):
             self.tracker.mappings = {k: v for k, v in self.tracker.mappings.items() if k[0] != sender}
             self._share_now = True
