@@ -97,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
             f"  {robot}: {result.merge.frames_with_tracks[robot]}/{result.merge.frames} frames with tracks, "
             f"{rate / 1000:.1f} kB/s sent, late {result.totals('late')[robot]}, "
             f"deadline misses {result.totals('deadline_misses')[robot]}, "
-            f"rejected {result.totals('transport_rejected')[robot]}",
+            f"rejected {result.totals('transport_rejected')[robot] + result.totals('peer_rejected')[robot]}",
             file=sys.stdout,
         )
     return 0

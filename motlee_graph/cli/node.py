@@ -209,9 +209,11 @@ def run(args: argparse.Namespace) -> int:
             f"{result.robot} (generation {result.generation}): {result.frames} frames in {result.wall_time:.1f} s; "
             f"sent {sum(result.bytes_sent.values())} bytes ({result.bytes_per_second:.0f} B/s of log); "
             f"late {sum(result.late.values())}, deadline misses {sum(result.deadline_misses.values())}, "
-            f"rejected {sum(result.transport_rejected.values()) + sum(result.robot_rejected.values())} "
+            f"rejected {sum(result.transport_rejected.values()) + sum(result.peer_rejected.values())} "
             f"-> {result.output}"
         )
-    for reason, count in result.transport_rejected.items():
+    for reason, count in {**result.transport_rejected, **result.peer_rejected}.items():
         print(f"  rejected {count} incoming messages: {reason}", file=sys.stderr)
+    for neighbor, count in result.isolations.items():
+        print(f"  isolated {neighbor} {count} times for bad data", file=sys.stderr)
     return 0

@@ -32,6 +32,7 @@ from collections.abc import Iterable, Sequence
 
 from ..transport.base import Transport
 from ..transport.messages import Hello, MapShare, TrackExchange
+from .peers import PeerGuard
 
 __all__ = ["BarrierTransport", "FrameInbox", "message_kind"]
 
@@ -52,12 +53,18 @@ def message_kind(message) -> str:
 
 
 class FrameInbox:
-    """Robot ``robot``'s incoming messages, sorted into frames; ``neighbors`` in scenario order."""
+    """Robot ``robot``'s incoming messages, sorted into frames; ``neighbors`` in scenario order.
 
-    def __init__(self, robot: str, neighbors: Sequence[str], tolerance: float = _TOLERANCE):
+    ``max_pending``: at most this many messages per sender are kept for later (early exchanges, map shares
+    and hellos not yet applied); :meth:`add` refuses more, so a flood of future-stamped messages cannot grow
+    memory without bound."""
+
+    def __init__(self, robot: str, neighbors: Sequence[str], tolerance: float = _TOLERANCE, max_pending: int = 10_000):
         self.robot = robot
         self.neighbors = tuple(neighbors)
         self.tolerance = tolerance
+        self.max_pending = max_pending
+        self._pending: Counter[str] = Counter()  # per sender: early exchanges and held messages
         self.stamp: float | None = None
         self._exchanges: dict[str, TrackExchange] = {}
         self._early: dict[str, list[TrackExchange]] = defaultdict(list)
@@ -70,6 +77,8 @@ class FrameInbox:
         self.duplicates: Counter[str] = Counter()
         self.lost: Counter[str] = Counter()
         self.received: Counter[str] = Counter()
+        self.refused: Counter[str] = Counter()
+        """Per sender, messages refused because it had ``max_pending`` waiting."""
 
     # ------------------------------------------------------------------------------------------ frames
 
@@ -90,6 +99,7 @@ class FrameInbox:
                     self._late(message)
                 else:
                     keep.append(message)
+            self._pending[sender] -= len(self._early[sender]) - len(keep)
             self._early[sender] = keep
         for sender, stamps in self._early_lost.items():
             if any(abs(s - stamp) <= self.tolerance for s in stamps):
@@ -106,24 +116,31 @@ class FrameInbox:
 
     # ------------------------------------------------------------------------------------------ arrivals
 
-    def add(self, message) -> None:
-        """One message delivered by the transport (already checked: a neighbour's, addressed here)."""
+    def add(self, message) -> bool:
+        """One message delivered by the transport (already checked: a neighbour's, addressed here). False
+        when it is refused because its sender already has ``max_pending`` messages waiting."""
         if self.stamp is None:
             raise RuntimeError(f"{self.robot}: open_frame() before add()")
         sender = message.sender
+        exchange = isinstance(message, TrackExchange)
+        where = self._where(message.stamp)
+        if (not exchange or where > 0) and self._pending[sender] >= self.max_pending:
+            self.refused[sender] += 1
+            return False
         self.received[message_kind(message)] += 1
         self._newest[sender] = max(self._newest.get(sender, message.stamp), message.stamp)
-        if not isinstance(message, TrackExchange):
+        if not exchange:
             self._held.append(message)
-            return
-        where = self._where(message.stamp)
-        if where < 0:
+            self._pending[sender] += 1
+        elif where < 0:
             self._late(message)
         elif where > 0:
             self.early[sender] += 1
             self._early[sender].append(message)
+            self._pending[sender] += 1
         else:
             self._put(message)
+        return True
 
     def add_loss(self, sender: str, kind: str, stamp: float) -> None:
         """The transport lost (by fault injection) the ``kind`` message of ``sender`` for ``stamp``."""
@@ -181,6 +198,7 @@ class FrameInbox:
         self._exchanges = {}
         due = [m for m in self._held if m.stamp <= self.stamp + self.tolerance]
         self._held = [m for m in self._held if m.stamp > self.stamp + self.tolerance]
+        self._pending.subtract(m.sender for m in due)
         due.sort(key=lambda m: (m.stamp, order.get(m.sender, len(order))))
         return exchanges + due
 
@@ -202,10 +220,20 @@ class BarrierTransport(Transport):
     and then waits up to ``deadline`` [s] for every live neighbour to be settled for the frame.
     """
 
-    def __init__(self, network, robot: str, neighbors: Sequence[str], deadline: float):
+    def __init__(
+        self,
+        network,
+        robot: str,
+        neighbors: Sequence[str],
+        deadline: float,
+        guard: PeerGuard | None = None,
+        max_pending: int = 10_000,
+    ):
         self.network = network
-        self.inbox = FrameInbox(robot, neighbors)
+        self.inbox = FrameInbox(robot, neighbors, max_pending=max_pending)
         self.deadline = deadline
+        self.guard = guard
+        """Checks every arriving message first (:class:`~motlee_graph.runtime.peers.PeerGuard`); None: none."""
         self.misses: Counter[str] = Counter()
         """Per neighbour, the frames whose deadline expired without its exchange."""
         self.barrier_seconds = 0.0
@@ -217,7 +245,7 @@ class BarrierTransport(Transport):
     def open_frame(self, stamp: float) -> None:
         self.inbox.open_frame(stamp)
         for message in self.held:
-            self.inbox.add(message)
+            self._add(message)
         self.held = []
 
     def publish(self, message) -> None:
@@ -234,6 +262,8 @@ class BarrierTransport(Transport):
             # a finished neighbour is still waited for: its last exchange may be behind its "done" token
             # (Zenoh sends declarations at a higher priority than data)
             waiting = self.network.alive_neighbors()
+            if self.guard is not None:
+                waiting -= self.guard.isolated(self.inbox.stamp)
             if self.inbox.ready(waiting):
                 break
             now = time.monotonic()
@@ -246,9 +276,20 @@ class BarrierTransport(Transport):
 
     def _pump(self) -> None:
         for message in self.network.drain():
-            self.inbox.add(message)
+            self._add(message)
         for sender, kind, stamp in self.network.drain_losses():
             self.inbox.add_loss(sender, kind, stamp)
+
+    def admit(self, message) -> bool:
+        """The guard's verdict on ``message`` at the current frame (True without a guard)."""
+        return self.guard is None or self.guard.admit(message, self.inbox.stamp)
+
+    def _add(self, message) -> None:
+        if not self.admit(message):
+            return
+        if not self.inbox.add(message) and self.guard is not None:
+            detail = f"{message_kind(message)} for stamp {message.stamp:.6f}: {self.inbox.max_pending} already held"
+            self.guard.strike(message.sender, self.inbox.stamp, "too many pending", detail)
 
     def _missed(self, neighbors: Iterable[str]) -> None:
         for neighbor in neighbors:

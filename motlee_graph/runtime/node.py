@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import os
 import signal
 import time
@@ -45,6 +46,7 @@ from ..transport.messages import TrackExchange
 from ..transport.zenoh import ZenohSettings
 from .barrier import BarrierTransport
 from .faults import FaultConfig, FaultInjector
+from .peers import PeerGuard
 
 __all__ = ["NodeOptions", "NodeResult", "id_prefix", "run_node", "stats_path"]
 
@@ -117,6 +119,10 @@ class NodeResult:
     bytes_per_second: float
     transport_rejected: dict[str, int]
     robot_rejected: dict[str, int]
+    peer_rejected: dict[str, int]
+    """Messages the peer guard dropped, by reason (:mod:`motlee_graph.runtime.peers`)."""
+    isolations: dict[str, int]
+    """Per neighbour, how many times it was isolated for sending bad data."""
     injected_losses: dict[str, int]
     late: dict[str, int]
     early: dict[str, int]
@@ -144,7 +150,7 @@ def _join(options: NodeOptions, transport, robot: Robot, frames: list, barrier: 
                 "%s: starting without %s (not up after %.1f s)", robot.name, missing, options.startup_timeout
             )
         return 0
-    stamp, barrier.held = _join_stamp(transport, options.join_timeout)
+    stamp, barrier.held = _join_stamp(transport, options.join_timeout, barrier.admit)
     if stamp is None:
         logger.warning(
             "%s: no neighbour heard within %.1f s; starting at the first frame", robot.name, options.join_timeout
@@ -154,13 +160,14 @@ def _join(options: NodeOptions, transport, robot: Robot, frames: list, barrier: 
     return next((i for i, f in enumerate(frames) if f.stamp >= stamp - 1e-3), len(frames))
 
 
-def _join_stamp(transport, timeout: float) -> tuple[float | None, list]:
-    """A restarted node: the stamp of the first neighbour exchange that reaches it, and what came with it."""
+def _join_stamp(transport, timeout: float, admit) -> tuple[float | None, list]:
+    """A restarted node: the stamp of the first neighbour exchange that reaches it, and what came with it
+    (only what ``admit`` lets through: a bad stamp must not make the node jump)."""
     deadline = time.monotonic() + timeout
     held: list = []
     while time.monotonic() < deadline:
         transport.wait(min(0.1, deadline - time.monotonic()))
-        held.extend(transport.drain())
+        held.extend(m for m in transport.drain() if admit(m))
         stamps = [m.stamp for m in held if isinstance(m, TrackExchange)]
         if stamps:
             return max(stamps), held
@@ -250,7 +257,17 @@ def run_node(options: NodeOptions, transport=None) -> NodeResult:
 
         faults = FaultInjector(options.faults, name, origin) if options.faults.active else None
         transport = ZenohTransport(scenario, name, options.zenoh, faults=faults)
-    barrier = BarrierTransport(transport, name, robot.neighbors, cfg.node.frame_deadline)
+    guard = PeerGuard(
+        name,
+        robot.neighbors,
+        (frames[0].stamp, frames[-1].stamp),
+        window=cfg.node.stamp_window,
+        limit=cfg.node.bad_message_limit,
+        isolation=cfg.node.isolation_period,
+    )
+    # every frame of the window may hold an exchange, a map share and a hello per sender
+    pending = 3 * (math.ceil(cfg.node.stamp_window * scenario.rate_hz) + 1)
+    barrier = BarrierTransport(transport, name, robot.neighbors, cfg.node.frame_deadline, guard, pending)
     team = Team({name: robot}, barrier)
     links = _Links(robot.neighbors, origin, 1.0 / scenario.rate_hz)
     writer = None
@@ -311,6 +328,8 @@ def _node_result(options, stats: dict, robot: Robot, barrier: BarrierTransport, 
         bytes_per_second=sum(sent.values()) / seconds if seconds > 0 else 0.0,
         transport_rejected=dict(stats.get("rejected", {})),
         robot_rejected=dict(robot.rejected),
+        peer_rejected=dict(barrier.guard.rejected),
+        isolations=dict(barrier.guard.isolations),
         injected_losses=dict(stats.get("lost", {})),
         late=dict(barrier.inbox.late),
         early=dict(barrier.inbox.early),
