@@ -67,6 +67,44 @@ def add_quiet(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
 
 
+def add_engine(parser: argparse.ArgumentParser) -> None:
+    """``--engine local|dask`` and ``--scheduler ADDRESS``: where a command's runs go (docs/sweeps.md); read them
+    with :func:`engine_from_args`."""
+    from ..experiments.engines import ENGINES
+
+    parser.add_argument(
+        "--engine",
+        choices=ENGINES,
+        default="local",
+        help="where the runs go: local (a process pool on this machine; the default) or dask (the workers of a "
+        "Dask distributed scheduler, see --scheduler; logs and --output-dir on a filesystem they share)",
+    )
+    parser.add_argument(
+        "--scheduler", metavar="ADDRESS", help="the Dask scheduler's address with --engine dask, e.g. tcp://HOST:8786"
+    )
+
+
+def engine_from_args(args: argparse.Namespace):
+    """The engine of ``--engine`` and ``--scheduler`` (None for local, the runner's default), after checking that
+    they fit together and with ``--jobs`` (a cluster's workers set its parallelism).
+
+    Raises:
+        ValueError: the options do not fit, with the one-line reason.
+        MissingExtra: the engine's package is not installed.
+    """
+    from ..experiments.engines import make_engine
+
+    if args.engine == "local":
+        if args.scheduler is not None:
+            raise ValueError("--scheduler is a Dask scheduler's address: it needs --engine dask")
+        return None
+    if args.engine == "dask" and args.scheduler is None:
+        raise ValueError("--engine dask needs --scheduler ADDRESS (e.g. tcp://HOST:8786)")
+    if getattr(args, "jobs", None) is not None:
+        raise ValueError(f"--jobs sets the local pool's processes; with --engine {args.engine} its workers set it")
+    return make_engine(args.engine, args.scheduler)
+
+
 def add_import_window(parser: argparse.ArgumentParser, default_rate: str) -> None:
     """``--start``, ``--duration`` and ``--rate`` of an importer: which window of a recording, at what frame rate
     (``default_rate`` says where the rate comes from when the option is not given)."""

@@ -1,6 +1,7 @@
 """``motlee-graph compare LOG [LOG...] --methods graph,arun,none,groundtruth [--reference arun]
-[--paired-metrics mota] [--markdown FILE] [--json-output FILE] [--jobs N] [--config FILE]``: replay and score
-every method on every log, aggregate per method, and compare each method with a reference log by log."""
+[--paired-metrics mota] [--markdown FILE] [--json-output FILE] [--jobs N | --engine dask --scheduler ADDRESS]
+[--config FILE]``: replay and score every method on every log, on this machine or on a Dask cluster, aggregate
+per method, and compare each method with a reference log by log."""
 
 from __future__ import annotations
 
@@ -12,7 +13,16 @@ from pathlib import Path
 
 from ..alignment import METHODS
 from ..experiments import RunMetrics
-from .common import add_command, add_config, add_json, add_output_dir, add_quiet, positive_int
+from .common import (
+    add_command,
+    add_config,
+    add_engine,
+    add_json,
+    add_output_dir,
+    add_quiet,
+    engine_from_args,
+    positive_int,
+)
 
 DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
 DEFAULT_REFERENCE = "arun"
@@ -48,12 +58,14 @@ def register(subparsers) -> None:
             "MOTA mean/min, alignment median/p95 translation and heading errors, NEES mean and fraction under "
             "7.815, replay wall time; then each method against a reference method, log by log (mean difference, "
             "standard error, 95 % interval, logs above/below, paired t-test). Runs go in parallel across "
-            "processes; the numbers do not depend on --jobs. The progress bar counts frames over all runs."
+            "processes, or on the workers of a Dask scheduler (--engine dask); the numbers depend neither on --jobs "
+            "nor on the engine. The progress bar counts frames over all runs."
         ),
         examples=(
             "motlee-graph compare data/static.mcap --methods graph,arun",
             "motlee-graph compare data/mobile.mcap data/static.mcap --markdown out/compare.md "
             "--json-output out/compare.json --output-dir out/runs",
+            "motlee-graph compare /shared/logs/a.mcap /shared/logs/b.mcap --engine dask --scheduler tcp://head:8786",
         ),
     )
     parser.add_argument("logs", nargs="+", metavar="LOG", help="input logs with ground truth (LOG.mcap)")
@@ -80,6 +92,7 @@ def register(subparsers) -> None:
     parser.add_argument(
         "--jobs", type=positive_int, metavar="N", help="parallel runs (default: number of CPUs; 1 = serial)"
     )
+    add_engine(parser)
     parser.add_argument("--markdown", metavar="FILE", help="also write the report as Markdown")
     parser.add_argument("--json-output", metavar="FILE", help="also write the results as JSON")
     add_json(parser, "the results")
@@ -89,8 +102,17 @@ def register(subparsers) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..experiments import RunFailed, compare
+    from ..experiments import EngineError, RunFailed, compare
 
+    try:
+        engine = engine_from_args(args)
+    except ValueError as error:
+        print(f"motlee-graph compare: {error}", file=sys.stderr)
+        return 2
+    logs, output_dir = args.logs, args.output_dir
+    if engine is not None and engine.remote:  # a worker resolves paths on its own machine: pass absolute ones
+        logs = [str(Path(log).absolute()) for log in logs]
+        output_dir = None if output_dir is None else str(Path(output_dir).absolute())
     reference = args.reference
     if reference is not None and reference not in args.methods:
         print(
@@ -105,14 +127,15 @@ def run(args: argparse.Namespace) -> int:
     report = {"reference": reference, "paired_metrics": args.paired_metrics}
     try:
         result = compare(
-            args.logs,
+            logs,
             args.methods,
             config=args.config,
             jobs=args.jobs,
             progress=not args.quiet,
-            out_dir=args.output_dir,
+            out_dir=output_dir,
+            engine=engine,
         )
-    except RunFailed as error:
+    except (RunFailed, EngineError) as error:
         print(f"motlee-graph compare: {error}", file=sys.stderr)
         return 1
     data = result.to_dict(reference=report["reference"], paired_metrics=report["paired_metrics"])

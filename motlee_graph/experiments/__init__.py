@@ -2,7 +2,9 @@
 
 * :mod:`.runner`: the jobs (:class:`RunSpec`, :class:`RunResult`), :func:`compare` (every method on every
   log), :func:`sweep` (a general list of jobs, grouped by label and method) and :func:`run_jobs` under both,
-  serially or on a process pool, with a progress bar.
+  serially or on an engine, with a progress bar.
+* :mod:`.engines`: where the jobs run: :class:`LocalPool` (a process pool on this machine, the default) or
+  :class:`DaskEngine` (a Dask distributed cluster); :func:`make_engine` picks one by name.
 * :mod:`.statistics`: the headline numbers of a run (:class:`RunMetrics`), their mean and median per group
   (:func:`summarise`, :class:`GroupSummary`) and the log-by-log comparison with a reference
   (:func:`paired_differences`, :class:`PairedDifference`).
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+from .engines import ENGINES, DaskEngine, Engine, EngineError, LocalPool, make_engine
 from .runner import RunFailed, RunResult, RunSpec, compare, run_jobs, sweep
 from .statistics import GroupSummary, PairedDifference, RunMetrics, paired_differences, summarise
 
@@ -25,15 +28,21 @@ if TYPE_CHECKING:
     from .report import METRIC_LABELS, ComparisonResult
 
 __all__ = [
+    "ENGINES",
     "METRIC_LABELS",
     "ComparisonResult",
+    "DaskEngine",
+    "Engine",
+    "EngineError",
     "GroupSummary",
+    "LocalPool",
     "PairedDifference",
     "RunFailed",
     "RunMetrics",
     "RunResult",
     "RunSpec",
     "compare",
+    "make_engine",
     "paired_differences",
     "run_jobs",
     "summarise",

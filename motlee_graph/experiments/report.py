@@ -52,12 +52,15 @@ _COUNT_FIELDS = ("false_positives", "misses", "switches", "alignment_messages")
 
 @dataclass(frozen=True)
 class ComparisonResult:
-    """Every run (in job order) and the aggregates per group (per method, or per (label, method))."""
+    """Every run (in job order) and the aggregates per group (per method, or per (label, method)); ``jobs``: the
+    local pool's processes (None on a cluster, whose workers set it); ``engine``: where the runs ran (``"local"``,
+    or e.g. ``"dask (tcp://10.0.0.1:8786)"``)."""
 
     runs: tuple[RunResult, ...]
     summaries: tuple[GroupSummary, ...]
     group_by: tuple[str, ...]
-    jobs: int
+    jobs: int | None
+    engine: str = "local"
 
     @property
     def methods(self) -> tuple[str, ...]:
@@ -129,6 +132,7 @@ class ComparisonResult:
         data = {
             "group_by": list(self.group_by),
             "jobs": self.jobs,
+            "engine": self.engine,
             "methods": list(self.methods),
             "logs": list(self.logs),
             "nees_bound": NEES_BOUND,
@@ -222,8 +226,9 @@ def _report(
     reference_kind: str = "method",
 ) -> str:
     out = _Lines(markdown)
+    where = f"{result.jobs} job(s)" if result.jobs is not None else f"on {result.engine}"
     out.lines.append(
-        f"{len(result.runs)} runs: {len(result.logs)} log(s) x {len(result.methods)} method(s), {result.jobs} job(s). "
+        f"{len(result.runs)} runs: {len(result.logs)} log(s) x {len(result.methods)} method(s), {where}. "
         "Team MOTA, IDF1, MOTP [m] and window MOTA are means over robots, FP/FN/IDSW sums over robots; alignment "
         f"errors are pooled over every message of every pair (translation [m], heading [deg], NEES bound {NEES_BOUND})."
     )
