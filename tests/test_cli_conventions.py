@@ -19,6 +19,8 @@ CONVENTION = {
     "--json": (argparse._StoreTrueAction, None, False),
     "--quiet": (argparse._StoreTrueAction, None, False),
     "--lenient": (argparse._StoreTrueAction, None, False),
+    "--engine": (argparse._StoreAction, None, "local"),
+    "--scheduler": (argparse._StoreAction, "ADDRESS", None),
 }
 RETIRED = {"--out", "--out-dir", "--no-progress"}
 """Flags of 0.1.0 that now have one name everywhere (--output, --output-dir, --quiet)."""

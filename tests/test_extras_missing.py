@@ -46,3 +46,16 @@ def test_replay_with_foxglove_but_no_sdk_leaves_no_output(monkeypatch, tmp_path,
     assert code == 1
     assert "pip install 'motlee_graph[viz]'" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())
+
+
+def test_compare_on_dask_without_distributed_names_the_extra(monkeypatch, tmp_path, capsys):
+    _hide(monkeypatch, "distributed")
+    out = tmp_path / "runs"
+    code = main(
+        ["compare", str(STATIC), "--engine", "dask", "--scheduler", "tcp://127.0.0.1:8786", "--output-dir", str(out)]
+    )
+    err = capsys.readouterr().err
+    assert code == 1
+    assert "the dask engine needs distributed: pip install 'motlee_graph[dask]'" in err
+    assert len(err.strip().splitlines()) == 1
+    assert not any(tmp_path.iterdir())
