@@ -246,18 +246,24 @@ def run_jobs(
         bar = tqdm(total=total, desc=f"compare ({len(specs)} runs)", unit="frame", disable=not progress, leave=False)
         try:
             if workers == 1 and engine is None:
-                results = []
-                for index, (spec, config) in enumerate(zip(specs, configs, strict=True)):
-                    try:
-                        results.append(run_job(index, spec, config, str(directory), keep, bar.update))
-                    except Exception as error:
-                        raise RunFailed.of(index, spec, error) from error
+                results = _run_serial(specs, configs, str(directory), keep, bar.update)
             else:
                 bar_or_none = bar if progress else None
                 results = run_pool(specs, configs, workers, str(directory), keep, bar_or_none, engine=engine)
         finally:
             bar.close()
     return tuple(results)
+
+
+def _run_serial(specs: Sequence[RunSpec], configs: Sequence, directory: str, keep: bool, ticks) -> list[RunResult]:
+    """:func:`run_job` of every job in this process, in order; the first failure stops the others."""
+    results = []
+    for index, (spec, config) in enumerate(zip(specs, configs, strict=True)):
+        try:
+            results.append(run_job(index, spec, config, directory, keep, ticks))
+        except Exception as error:
+            raise RunFailed.of(index, spec, error) from error
+    return results
 
 
 def _check_paths(engine: Engine | None, specs: Sequence[RunSpec], directory: Path, keep: bool) -> None:
