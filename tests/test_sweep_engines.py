@@ -203,3 +203,14 @@ def test_a_dead_worker_gets_a_hint(logs):
 def test_a_scheduler_address_is_required():
     with pytest.raises(ValueError, match="needs a scheduler address"):
         DaskEngine("  ")
+
+
+def test_progress_events_that_are_not_frame_counts_are_ignored():
+    import queue
+
+    from motlee_graph.experiments.engines import _drain_events, _take_event
+
+    events = queue.SimpleQueue()
+    for event in [(1.0, 25), (2.0, "25"), (3.0, -4), (4.0, True), (5.0, None), "junk", (6.0,), (7.0, 3)]:
+        _take_event(events, event)
+    assert _drain_events(events) == 28 and _drain_events(events) == 0

@@ -138,6 +138,14 @@ class _DaskTicks:
         get_worker().log_event(self.topic, int(frames))
 
 
+def _take_event(events: queue.SimpleQueue, event) -> None:
+    """A progress event ``(stamp, frames)`` from the scheduler: only a frame count moves the bar (anything else
+    on the topic is not ours to trust, and must not break the run)."""
+    frames = event[1] if isinstance(event, tuple | list) and len(event) == 2 else None
+    if isinstance(frames, int) and not isinstance(frames, bool) and frames > 0:
+        events.put(frames)
+
+
 def _drain_events(events: queue.SimpleQueue) -> int:
     total = 0
     while not events.empty():
@@ -146,11 +154,8 @@ def _drain_events(events: queue.SimpleQueue) -> int:
 
 
 def _dask_hint(error: BaseException) -> str:
-    if type(error).__name__ == "KilledWorker":
-        return (
-            " (a dask worker died while running it, e.g. killed or out of memory, as many times as the scheduler"
-            " allows; the worker's own log has the cause)"
-        )
+    if type(error).__name__ == "KilledWorker":  # by name: distributed is imported only where it is used
+        return " (each worker that ran it died, e.g. killed or out of memory)"
     return ""
 
 
@@ -213,7 +218,7 @@ class DaskEngine(Engine):
             events: queue.SimpleQueue = queue.SimpleQueue()
             topic = f"motlee-graph-progress-{uuid.uuid4().hex}"
             if progress:  # the handler runs on the client's event-loop thread; the runner drains on its own
-                client.subscribe_topic(topic, lambda event: events.put(event[1]))
+                client.subscribe_topic(topic, partial(_take_event, events))
             executor = client.get_executor(pure=False)
             yield Session(executor, _DaskTicks(topic) if progress else None, partial(_drain_events, events), _dask_hint)
         finally:
