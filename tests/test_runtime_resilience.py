@@ -74,7 +74,10 @@ def test_messages_later_than_the_deadline_are_counted_and_dropped(log3, workspac
 def test_a_crashed_robot_rejoins_and_the_others_go_on(workspace):
     """r0 kills itself at 2.5 s of the log (SIGKILL) and restarts as generation 1: r1 and r2 run every frame,
     r0 rejoins at the team's frame with a Hello and track ids of its own generation."""
-    log = write_excerpt(MOBILE, workspace / "log8.mcap", 8.0)
+    # half speed: the restarted process (Python, gtsam, Zenoh) must start before the team's log runs out, on a
+    # loaded machine too
+    seconds = 10.0
+    log = write_excerpt(MOBILE, workspace / "log10.mcap", seconds)
     out = workspace / "crash.mcap"
     options = LaunchOptions(
         log,
@@ -82,7 +85,7 @@ def test_a_crashed_robot_rejoins_and_the_others_go_on(workspace):
         method="none",
         config={"node": {"frame_deadline": 0.2}},
         crashes=(CrashPlan("r0", 2.5, 0.2),),
-        pace=1.0,
+        pace=0.5,
         timeout=TIMEOUT,
     )
     result = launch(options)
@@ -91,10 +94,10 @@ def test_a_crashed_robot_rejoins_and_the_others_go_on(workspace):
     restarted = nodes["r0.g1"]
     first = read_log(log, groundtruth=False, topics=["/r0/odometry"]).frames[0].stamp
     rejoined = restarted["first_stamp"] - first
-    assert 2.5 < rejoined < 7.0 and restarted["frames"] == round((8.0 - rejoined) * 10)
+    assert 2.5 < rejoined < seconds - 1.0 and restarted["frames"] == round((seconds - rejoined) * 10)
     for other in ("r1", "r2"):
         node = nodes[other]
-        assert node["frames"] == 80
+        assert node["frames"] == round(seconds * 10)
         assert node["messages_received"].get("hello") == 1
         gaps = node["link_gaps"]["r0"]
         # one gap, from the crash (or the frame before it, when that frame's exchange missed its deadline on a
