@@ -20,10 +20,11 @@ from tqdm import tqdm
 from .alignment import METHODS
 from .alignment.base import Aligner
 from .alignment.fixed import FixedAligner, GroundTruthAligner, TruthLookup
-from .config import Config, load_config
+from .config import Config, config_file, load_config
 from .io import Log, read_log
-from .io.frames import FrameWriter
+from .io.frames import FrameWriter, config_path
 from .io.messages import Scenario
+from .outputs import check_outputs
 from .robot import FrameOutput, Robot
 from .team import Team
 from .transport import InProcessBus
@@ -135,6 +136,10 @@ def replay(
     # long mostly by its docstring (the public API's arguments); the body is the frame loop and its output
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
+    config_source = config_file(config) if isinstance(config, str | Path) else None  # a bundled name too
+    inputs = [None if isinstance(log, Log) else log, config_source]
+    written = [output, None if output is None else config_path(output), foxglove]
+    check_outputs(written, inputs)  # before the work: the checks are cheap, the replay is not
     cfg = load_config(config)
     data = _read_for(method, log, lenient)
     scenario = data.scenario
@@ -147,13 +152,13 @@ def replay(
     if foxglove is not None:
         from .visualization.foxglove_export import FoxgloveExporter
 
-        exporter = FoxgloveExporter(log, foxglove, method=method, lenient=lenient)
+        exporter = FoxgloveExporter(log, foxglove, method=method, lenient=lenient, inputs=inputs)
         on_frame = exporter.chain(on_frame)
     writer = None
-    if output is not None:
-        writer = FrameWriter(output, scenario, config=cfg, run={"method": method})
     started = time.perf_counter()
     try:
+        if output is not None:
+            writer = FrameWriter(output, scenario, config=cfg, run={"method": method}, inputs=inputs)
         for frame in tqdm(data.frames, desc=f"replay {method}", unit="frame", disable=not progress, leave=False):
             outputs = team.step(frame)
             if writer is not None:
@@ -162,11 +167,16 @@ def replay(
                 )
             if on_frame is not None:
                 on_frame(frame.stamp, outputs, robots)
-    finally:
-        if writer is not None:
-            writer.close()
-        if exporter is not None:
-            exporter.close()
+    except BaseException:
+        # a failed run leaves nothing that looks like an output (OUT, OUT.config.yaml, VIZ)
+        for partial in (writer, exporter):
+            if partial is not None:
+                partial.abort()
+        raise
+    if writer is not None:
+        writer.close()
+    if exporter is not None:
+        exporter.close()
     wall = time.perf_counter() - started
     n_frames = len(data.frames)
     return ReplayResult(

@@ -27,7 +27,14 @@ def test_input_logs_have_no_run_record(small_log):
 def test_replay_records_its_method(small_log, tmp_path, method):
     out = tmp_path / "whatever-name.mcap"
     replay(small_log, method, out)
-    assert read_run_metadata(out) == {"method": method, "motlee_graph": __version__}
+    frames = read_log(small_log).frames
+    assert read_run_metadata(out) == {
+        "method": method,
+        "motlee_graph": __version__,
+        "complete": "true",  # written by the close of a run that finished
+        "frames": str(len(frames)),
+        "last_stamp": f"{frames[-1].stamp:.9f}",
+    }
     assert run_label(out) == method  # the legend does not depend on the file name
     assert len(read_log(out).frames) == len(read_log(small_log).frames)  # readers ignore the record
 

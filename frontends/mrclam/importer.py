@@ -327,6 +327,7 @@ def import_mrclam(
         DatasetError: a dataset file is missing or malformed (the message names the file and line).
         ValueError: a bad window or rate.
     """
+    config_source = config if isinstance(config, str | Path) else None
     config = load_config(config)
     if rate is not None:
         if not (math.isfinite(rate) and rate > 0):
@@ -382,7 +383,7 @@ def import_mrclam(
         initial_alignment={robot_name(s): _pose(truth[s][0]) for s in subjects},
     )
     out = Path(out)
-    with LogWriter(out, validate=validate) as writer:
+    with LogWriter(out, validate=validate, inputs=[config_source]) as writer:
         writer.write(scenario)
         bar = tqdm(
             range(len(stamps)), desc="import-mrclam", unit="frame", disable=None if progress else True, file=sys.stderr

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from motlee_graph.extras import require
+from motlee_graph.outputs import AtomicFile
 
 from .convert import matrix_from_pose
 from .msgdefs import full_name, schema_text, short_name
@@ -51,13 +52,15 @@ def header(stamp: float, frame_id: str) -> dict[str, Any]:
 
 
 class BagWriter:
-    """A ROS 2 MCAP bag: ``write(topic, datatype, message_dict, stamp)``; a context manager."""
+    """A ROS 2 MCAP bag: ``write(topic, datatype, message_dict, stamp)``; a context manager. The bag is
+    written whole or not at all (:class:`motlee_graph.outputs.AtomicFile`; leaving the ``with`` block by an
+    exception removes it), and never over one of ``inputs``."""
 
-    def __init__(self, path: str | Path):
+    def __init__(self, path: str | Path, inputs: Iterable[str | Path | None] = ()):
         writer = require("mcap_ros2.writer", "ros2", FEATURE)
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file = self.path.open("wb")
+        self._atomic = AtomicFile(self.path, inputs)
+        self._file = self._atomic.stream
         self._writer = writer.Writer(self._file)
         self._schemas: dict[str, Any] = {}
         self._types: dict[str, str] = {}
@@ -75,15 +78,25 @@ class BagWriter:
         self.message_count += 1
 
     def close(self) -> None:
-        if not self._file.closed:
-            self._writer.finish()
-            self._file.close()
+        if not self._atomic.done:
+            try:
+                self._writer.finish()
+                self._atomic.commit()
+            finally:
+                self._atomic.abort()  # does nothing once committed
+
+    def abort(self) -> None:
+        """Give the bag up: nothing is left at ``path`` but what was there before."""
+        self._atomic.abort()
 
     def __enter__(self) -> BagWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 @dataclass(frozen=True)

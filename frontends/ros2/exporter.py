@@ -91,7 +91,7 @@ def export_ros2(log, output, *, tf_root: str | None = None, progress: bool = Fal
     latest: dict[tuple[str, str], gtsam.Pose2] = {}
     tracks = alignments = 0
     output = Path(output)
-    with BagWriter(output) as bag:
+    with BagWriter(output, inputs=[log]) as bag:
         bar = tqdm(data.frames, desc="export-ros2", unit="frame", disable=not progress or None, file=sys.stderr)
         for frame in bar:
             t = frame.stamp

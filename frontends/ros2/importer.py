@@ -614,8 +614,8 @@ def import_ros2(
         initial_alignment=initial,
     )
     output = Path(output)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    with LogWriter(output) as writer:
+    config_source = config if isinstance(config, str | Path) else None
+    with LogWriter(output, inputs=[*bagset.paths, config_source]) as writer:
         writer.write(scenario)
         for k, t_k in enumerate(stamps):
             stamp = round(t_k, 6)

@@ -35,6 +35,7 @@ import numpy as np
 import yaml
 
 from motlee_graph.io import read_log
+from motlee_graph.outputs import check_outputs, write_text
 
 from .bag import BagWriter, header
 from .convert import body_to_ros_covariance, interpolate_pose, quaternion_from_yaw, six_by_six
@@ -129,6 +130,7 @@ def write_team_bag(
     from frontends.pointcloud.render import sensor_pose
     from frontends.simulator import load_scenario
 
+    check_outputs([bag_path, config_path], [log_path])
     sim = load_scenario(scenario)
     log = read_log(log_path)
     if not log.has_groundtruth:
@@ -360,7 +362,7 @@ def write_team_bag(
 
     messages.sort(key=lambda m: m[0])
     bag_path = Path(bag_path)
-    with BagWriter(bag_path) as writer:
+    with BagWriter(bag_path, inputs=[log_path]) as writer:
         for t, topic, kind, msg in messages:
             writer.write(topic, kind, msg, t)
         count = writer.message_count
@@ -427,11 +429,11 @@ def write_team_bag(
             },
         },
     }
-    config_path = Path(config_path)
-    config_path.parent.mkdir(parents=True, exist_ok=True)
-    config_path.write_text(
+    config_path = write_text(
+        config_path,
         "# Import config of a synthetic team bag (frontends/ros2/synthetic.py); see docs/ros2.md for every key.\n"
-        + yaml.safe_dump(config, sort_keys=False, default_flow_style=None, width=110)
+        + yaml.safe_dump(config, sort_keys=False, default_flow_style=None, width=110),
+        inputs=[log_path, bag_path],
     )
     return SyntheticBag(bag_path, config_path, count, clouds, boxes)
 

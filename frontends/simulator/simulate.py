@@ -285,6 +285,7 @@ def simulate(
         message_index: write MCAP message-index records (``False`` saves about 16 bytes per message; see
             :class:`~motlee_graph.io.LogWriter`).
     """
+    original = config
     config, seed = _prepare(config, seed, init_error_t, duration, init_error_sample)
     motion = simulate_motion(config, seed)
     world = motion.world
@@ -300,7 +301,8 @@ def simulate(
     out_path = Path(out_path)
     frames = config.frame_count
     show = progress and frames >= PROGRESS_MIN_FRAMES
-    with LogWriter(out_path, validate=validate, message_index=message_index) as writer:
+    source = original if isinstance(original, str | Path) and Path(original).is_file() else None
+    with LogWriter(out_path, validate=validate, message_index=message_index, inputs=[source]) as writer:
         writer.write(_scenario_message(config, world, seed))
         bar = tqdm(
             range(frames), desc=f"simulate {config.name}", unit="frame", disable=None if show else True, file=sys.stderr

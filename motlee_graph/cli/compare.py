@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..alignment import METHODS
 from ..experiments import RunMetrics
+from ..outputs import check_outputs, write_text
 from .common import add_command, add_config, add_json, add_output_dir, add_quiet, positive_int
 
 DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
@@ -103,6 +104,8 @@ def run(args: argparse.Namespace) -> int:
     if args.no_paired:
         reference = None
     report = {"reference": reference, "paired_metrics": args.paired_metrics}
+    inputs = [*args.logs, args.config if args.config and Path(args.config).exists() else None]
+    check_outputs([args.markdown, args.json_output], inputs)  # before the runs, not after them
     try:
         result = compare(
             args.logs,
@@ -123,13 +126,9 @@ def run(args: argparse.Namespace) -> int:
     # the notes go to stderr with --json, so that stdout stays one JSON document
     notes = sys.stderr if args.json else sys.stdout
     if args.markdown:
-        path = Path(args.markdown)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(result.to_markdown(**report))
+        path = write_text(args.markdown, result.to_markdown(**report), inputs=inputs)
         print(f"markdown -> {path}", file=notes)
     if args.json_output:
-        path = Path(args.json_output)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(data, indent=2, allow_nan=False) + "\n")
+        path = write_text(args.json_output, json.dumps(data, indent=2, allow_nan=False) + "\n", inputs=inputs)
         print(f"json -> {path}", file=notes)
     return 0

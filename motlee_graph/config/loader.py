@@ -16,6 +16,8 @@ from typing import Any, TypeVar
 
 import yaml
 
+from ..outputs import write_text
+
 __all__ = ["ConfigError", "dump_yaml", "from_mapping", "load_yaml", "replace_path", "require", "to_mapping"]
 
 T = TypeVar("T")
@@ -131,8 +133,7 @@ def dump_yaml(config: Any, path: str | Path | None = None) -> str:
     """YAML text of a config dataclass; also written to ``path`` when given."""
     text = yaml.safe_dump(to_mapping(config), sort_keys=False, default_flow_style=None)
     if path is not None:
-        Path(path).parent.mkdir(parents=True, exist_ok=True)
-        Path(path).write_text(text)
+        write_text(path, text)  # whole or not at all
     return text
 
 

@@ -24,7 +24,7 @@ if TYPE_CHECKING:
         mot_summary,
         window_mota,
     )
-    from .protocol import ODOMETRY_TOLERANCE, LogMismatchError, evaluate
+    from .protocol import ODOMETRY_TOLERANCE, IncompleteOutputError, LogMismatchError, evaluate
     from .report import format_table
     from .results import (
         AlignmentSample,
@@ -52,6 +52,7 @@ _MODULE_OF = {
     "mot_summary": "mot",
     "window_mota": "mot",
     "ODOMETRY_TOLERANCE": "protocol",
+    "IncompleteOutputError": "protocol",
     "LogMismatchError": "protocol",
     "evaluate": "protocol",
     "format_table": "report",
@@ -74,6 +75,7 @@ __all__ = [
     "EvaluationResult",
     "FrameCounts",
     "FrameMatch",
+    "IncompleteOutputError",
     "LogMismatchError",
     "MotMetrics",
     "PairAlignment",

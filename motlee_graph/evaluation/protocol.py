@@ -23,6 +23,12 @@ LOG frame within 1 ms of its stamp (:mod:`motlee_graph.evaluation.alignment`).
 
 OUT must belong to LOG: identical ``/scenario``, every OUT frame within 1 ms of a LOG frame, and OUT's odometry
 copies equal to LOG's odometry. Otherwise :class:`LogMismatchError` says what differs and where.
+
+OUT must also cover LOG, so that a run that stopped early is never scored as if it had finished
+(:class:`IncompleteOutputError`): its last frame must be LOG's last frame, and when OUT has a run record
+(:data:`~motlee_graph.io.RUN_METADATA`) with a ``complete`` key, as every output this version writes has, the
+record must say ``"true"`` and its ``last_stamp`` must be LOG's last stamp. Outputs without the key (older
+versions, other tools) are judged by their frames alone.
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ import numpy as np
 from ..geometry import angle_wrap, transform_points
 from ..io.codec import GT_OBJECTS_TOPIC, GT_POSES_TOPIC, LogFormatError, encode
 from ..io.messages import Pose, Tracks
-from ..io.reader import STAMP_TOLERANCE, Log, LogReader, read_log
+from ..io.reader import STAMP_TOLERANCE, Log, LogReader, read_log, read_run_metadata
 from .alignment import AlignmentErrors, AlignmentStats, alignment_errors, alignment_stats
 from .groundtruth import true_alignment, world_from_local
 from .mot import frame_event_counts, frame_matches, mot_summary, window_mota
@@ -53,7 +59,7 @@ from .results import (
     WindowStats,
 )
 
-__all__ = ["ODOMETRY_TOLERANCE", "LogMismatchError", "evaluate"]
+__all__ = ["ODOMETRY_TOLERANCE", "IncompleteOutputError", "LogMismatchError", "evaluate"]
 
 logger = logging.getLogger(__name__)
 
@@ -63,6 +69,10 @@ ODOMETRY_TOLERANCE = 1e-6
 
 class LogMismatchError(ValueError):
     """OUT is not a replay output of LOG (different scenario, stamps or odometry)."""
+
+
+class IncompleteOutputError(LogMismatchError):
+    """OUT does not cover LOG: the run that wrote it stopped early, or says it did not complete."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -189,6 +199,34 @@ def _match_output(log: Log, out: Log, stamps: np.ndarray) -> list[int]:
                     "not a pair of distinct scenario robots"
                 )
     return indices
+
+
+def _check_covers(log: Log, out: Log, record: Mapping[str, str], stamps: np.ndarray) -> None:
+    """Raise :class:`IncompleteOutputError` unless OUT covers LOG (the module docstring's rule)."""
+    unfinished = f"{out.path} does not cover {log.path}"
+    end = float(stamps[-1])
+    if "complete" in record:
+        if record["complete"] != "true":
+            why = record.get("incomplete", "no reason recorded")
+            raise IncompleteOutputError(f"{unfinished}: its run record says it is incomplete ({why})")
+        try:
+            recorded = float(record.get("last_stamp", "nan"))
+        except ValueError:
+            recorded = float("nan")
+        if not abs(recorded - end) <= STAMP_TOLERANCE:
+            raise IncompleteOutputError(
+                f"{unfinished}: its run record ends at stamp {record.get('last_stamp')!r}, LOG at {end:.9f}"
+            )
+    last = out.frames[-1].stamp if out.frames else None
+    if last is None or abs(last - end) > STAMP_TOLERANCE:
+        written = "it has no frames" if last is None else f"it ends at stamp {last:.9f}"
+        missing = len(stamps) if last is None else int(np.sum(stamps > last + STAMP_TOLERANCE))
+        version = record.get("motlee_graph")
+        origin = f" (written by motlee_graph {version}, which did not record completion)" if version else ""
+        raise IncompleteOutputError(
+            f"{unfinished}: {written}, {missing} LOG frame(s) before LOG's last frame at {end:.9f}{origin}; "
+            "the run that wrote it stopped early: replay again"
+        )
 
 
 def _track_positions(message: Tracks | None) -> tuple[list[str], np.ndarray]:
@@ -357,6 +395,7 @@ def evaluate(
     Raises:
         LogFormatError: LOG lacks ground truth or odometry in some frame, or a message breaks the spec.
         LogMismatchError: OUT is not an output of LOG.
+        IncompleteOutputError: OUT stops before LOG ends, or its run record says it is incomplete.
     """
     if not match_distance > 0:
         raise ValueError(f"match_distance must be positive, got {match_distance}")
@@ -368,6 +407,7 @@ def evaluate(
     truth = _ground_truth(log)
     stamps = np.array([f.stamp for f in truth])
     indices = _match_output(log, out, stamps)
+    _check_covers(log, out, {} if isinstance(output, Log) else read_run_metadata(output), stamps)
 
     tracks, missing = _output_by_robot(out, scenario.robots, indices, len(truth))
     numbers: dict[str, int] = {}  # object ids as motmetrics' numbers, shared by the robots

@@ -4,9 +4,16 @@ An output holds, in this order: ``/scenario``; then per frame the robots' ``/<ro
 each robot's ``/<robot>/tracks`` followed by its ``/<robot>/alignment/<neighbor>`` messages (the log format's
 output topics, ``docs/log-format.md``). The resolved config goes beside it (``OUT.config.yaml``).
 
+Nothing that looks complete exists before the run is: OUT and OUT.config.yaml are written under ``.partial``
+names (:mod:`motlee_graph.outputs`) and renamed by :meth:`FrameWriter.close`, the config first and OUT last,
+and :meth:`FrameWriter.abort` (a failed run) removes both. The run record (:data:`~motlee_graph.io.RUN_METADATA`)
+that ``close`` writes says so: ``complete: "true"``, with ``frames`` (how many were written) and ``last_stamp``
+(the newest stamp, ``%.9f``), which ``evaluate`` checks against the log.
+
 An MCAP file is only readable once it is closed, and a killed process does not close it, so a writer with
 ``journal=True`` also appends every message to ``OUT.journal`` (JSON lines of the messages' JSON encoding,
-flushed every frame); a clean close removes the journal (see :func:`motlee_graph.runtime.output.read_node_output`).
+flushed every frame): the crash record of a run that did not finish, kept by ``abort``; a clean close
+removes it (see :func:`motlee_graph.runtime.output.read_node_output`).
 """
 
 from __future__ import annotations
@@ -18,6 +25,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from ..config.loader import dump_yaml
+from ..outputs import AtomicFile, check_outputs
 from .codec import SCENARIO_TOPIC, encode, topic_for
 from .messages import FrameAlignment, Odometry, Scenario, Tracks
 from .writer import LogWriter
@@ -54,7 +62,9 @@ def config_path(output: str | Path) -> Path:
 
 class FrameWriter:
     """Writes ``path`` frame by frame (see the module docstring); ``config`` (a Config or mapping) is dumped
-    beside it, ``run`` goes into its run metadata (:data:`~motlee_graph.io.RUN_METADATA`)."""
+    beside it, ``run`` goes into its run metadata (:data:`~motlee_graph.io.RUN_METADATA`). None of the files
+    it writes (OUT, OUT.config.yaml, OUT.journal) may be one of ``inputs``
+    (:class:`~motlee_graph.outputs.OutputError`)."""
 
     def __init__(
         self,
@@ -64,20 +74,28 @@ class FrameWriter:
         config: Any = None,
         run: Mapping[str, str] | None = None,
         journal: bool = False,
+        inputs: Iterable[str | Path | None] = (),
     ):
         self.path = Path(path)
-        self.config_path = None
-        if config is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self.config_path = config_path(self.path)
-            dump_yaml(config, self.config_path)
-        self._writer = LogWriter(self.path, run=run)
-        self._writer.write(scenario)
+        self.config_path = None if config is None else config_path(self.path)
+        inputs = list(inputs)
+        check_outputs([self.path, self.config_path, journal_path(self.path) if journal else None], inputs)
+        self.frames = 0
+        self._config = None
         self._journal = None
-        if journal:
-            self._journal = journal_path(self.path).open("w", encoding="utf-8")
-            self._journal.write(json.dumps({"topic": SCENARIO_TOPIC, "data": encode(scenario)}) + "\n")
-            self._journal.flush()
+        self._writer = LogWriter(self.path, run=run, inputs=inputs)
+        try:
+            if config is not None:
+                self._config = AtomicFile(self.config_path, inputs)
+                self._config.stream.write(dump_yaml(config).encode())
+            self._writer.write(scenario)
+            if journal:
+                self._journal = journal_path(self.path).open("w", encoding="utf-8")
+                self._journal.write(json.dumps({"topic": SCENARIO_TOPIC, "data": encode(scenario)}) + "\n")
+                self._journal.flush()
+        except BaseException:
+            self.abort()
+            raise
 
     def write_frame(self, odometry: Iterable[Odometry | None], reports: Iterable[Report]) -> None:
         """One frame: the odometry copies (None entries skipped), then per report its tracks and alignments."""
@@ -92,17 +110,40 @@ class FrameWriter:
             lines = (json.dumps({"topic": topic_for(m), "data": encode(m)}, allow_nan=False) for m in messages)
             self._journal.write("".join(line + "\n" for line in lines))
             self._journal.flush()
+        self.frames += 1
 
     def close(self) -> None:
-        """Close the file (and remove the journal: the file is complete)."""
-        self._writer.close()
+        """The run is complete: rename the config and then the file into place (the run record says
+        complete, with the frame count and last stamp), and remove the journal."""
+        newest = self._writer.newest_stamp
+        end = {"complete": "true", "frames": str(self.frames), "last_stamp": "" if newest is None else f"{newest:.9f}"}
+        try:
+            if self._config is not None:
+                self._config.commit()
+            self._writer.close(run=end)
+        except BaseException:
+            self.abort()
+            raise
         if self._journal is not None:
             self._journal.close()
             journal_path(self.path).unlink(missing_ok=True)
             self._journal = None
 
+    def abort(self) -> None:
+        """The run failed: remove the partial file and config (a config already renamed stays: it is only
+        renamed right before the file), keep the journal, if any, as the crash record."""
+        self._writer.abort()
+        if self._config is not None:
+            self._config.abort()
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
+
     def __enter__(self) -> FrameWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

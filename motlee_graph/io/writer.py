@@ -3,12 +3,13 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 
 from mcap.writer import CompressionType, IndexType, Writer
 
 from .. import __version__
+from ..outputs import AtomicFile
 from .codec import SCENARIO_TOPIC, decode, encode, load_schema, topic_for
 from .messages import Scenario
 from .reader import RUN_METADATA, STAMP_TOLERANCE
@@ -34,7 +35,13 @@ class LogWriter:
 
     ``run`` (string keys and values, e.g. ``{"method": "graph"}``) is stored as the MCAP metadata record
     :data:`RUN_METADATA`, which :func:`~motlee_graph.io.read_run_metadata` returns: what produced an output,
-    kept inside it (readers of the log format ignore metadata records).
+    kept inside it (readers of the log format ignore metadata records). The record is written by
+    :meth:`close`, which may add keys known only at the end (e.g. that the run completed).
+
+    The file is written atomically (:class:`motlee_graph.outputs.AtomicFile`): under a ``.partial`` name
+    until :meth:`close` renames it to ``path``; :meth:`abort`, or leaving the ``with`` block by an exception,
+    removes it and leaves ``path`` as it was. ``path`` must not be one of ``inputs`` (nor a directory):
+    :class:`~motlee_graph.outputs.OutputError`.
 
     With ``message_index=False`` the file has no MCAP message-index records (about 16 bytes per message, a
     quarter of a typical compressed log). It stays a valid MCAP file with chunk indexes, statistics and the
@@ -57,21 +64,19 @@ class LogWriter:
         validate: bool = True,
         message_index: bool = True,
         run: Mapping[str, str] | None = None,
+        inputs: Iterable[str | Path | None] = (),
     ):
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         codecs = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in codecs:
             raise ValueError(f"compression must be one of {sorted(codecs)}, got {compression!r}")
         self.validate = validate
-        self._stream = self.path.open("wb")
+        self._file = AtomicFile(self.path, inputs)
+        self._stream = self._file.stream
         index_types = IndexType.ALL if message_index else IndexType.ALL & ~IndexType.MESSAGE
         self._writer = Writer(self._stream, compression=codecs[compression], index_types=index_types)
         self._writer.start(profile="", library=f"motlee_graph/{__version__}")
-        if run is not None:
-            self._writer.add_metadata(
-                RUN_METADATA, {"motlee_graph": __version__, **{str(k): str(v) for k, v in run.items()}}
-            )
+        self._run = None if run is None else {str(k): str(v) for k, v in run.items()}
         self._schemas: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._last_stamp: dict[str, float] = {}
@@ -134,18 +139,39 @@ class LogWriter:
         self._newest_stamp = stamp if self._newest_stamp is None else max(self._newest_stamp, stamp)
         self._add(topic, type(message).__name__, payload, stamp)
 
-    def close(self) -> None:
+    @property
+    def newest_stamp(self) -> float | None:
+        """The newest stamp written so far (None before the first stamped message)."""
+        return self._newest_stamp
+
+    def close(self, run: Mapping[str, str] | None = None) -> None:
+        """Finish the file and rename it to ``path``. ``run`` adds keys to the run record (and makes one
+        if the writer was given none)."""
         if self._closed:
             return
-        if self._pending_scenario is not None:
-            self._add(SCENARIO_TOPIC, "Scenario", encode(self._pending_scenario), 0.0)
-            self._pending_scenario = None
-        self._writer.finish()
-        self._stream.close()
+        try:
+            if self._pending_scenario is not None:
+                self._add(SCENARIO_TOPIC, "Scenario", encode(self._pending_scenario), 0.0)
+                self._pending_scenario = None
+            if self._run is not None or run is not None:
+                record = {**(self._run or {}), **{str(k): str(v) for k, v in (run or {}).items()}}
+                self._writer.add_metadata(RUN_METADATA, {"motlee_graph": __version__, **record})
+            self._writer.finish()
+            self._file.commit()
+        finally:
+            self._closed = True
+            self._file.abort()  # does nothing once committed
+
+    def abort(self) -> None:
+        """Give the file up: remove what was written, leave ``path`` as it was."""
         self._closed = True
+        self._file.abort()
 
     def __enter__(self) -> LogWriter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()

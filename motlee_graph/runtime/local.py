@@ -70,7 +70,7 @@ def run_team(
         injectors[name] = FaultInjector(own, name, origin)
     bus = LossyWireBus(scenario, injectors)
     team = Team(robots, bus)
-    writer = FrameWriter(output, scenario, run={"method": method}) if output is not None else None
+    writer = FrameWriter(output, scenario, run={"method": method}, inputs=[log]) if output is not None else None
     started = time.perf_counter()
     try:
         for frame in data.frames:
@@ -79,9 +79,12 @@ def run_team(
                 writer.write_frame(
                     (frame.odometry.get(name) for name in scenario.robots), (outputs[n] for n in scenario.robots)
                 )
-    finally:
+    except BaseException:
         if writer is not None:
-            writer.close()
+            writer.abort()  # a failed run leaves no output
+        raise
+    if writer is not None:
+        writer.close()
     return TeamResult(
         output=None if output is None else Path(output),
         frames=len(data.frames),

@@ -37,6 +37,7 @@ from pathlib import Path
 from ..config import Config, load_config
 from ..io import read_log
 from ..io.frames import FrameWriter
+from ..outputs import write_text
 from ..replay import METHODS, make_aligners
 from ..robot import Robot
 from ..team import Team
@@ -259,7 +260,7 @@ def run_node(options: NodeOptions, transport=None) -> NodeResult:
         start = _join(options, transport, robot, frames, barrier)
         startup = time.monotonic() - started
         run = {"method": options.method, "robot": name}
-        writer = FrameWriter(options.output, scenario, config=cfg, run=run, journal=True)
+        writer = FrameWriter(options.output, scenario, config=cfg, run=run, journal=True, inputs=[options.log])
         clock: list = []
         for index in range(start, len(frames)):
             frame = frames[index]
@@ -279,14 +280,14 @@ def run_node(options: NodeOptions, transport=None) -> NodeResult:
         transport.mark_done()
         transport.wait_until_done(options.finish_timeout)
     finally:
-        if writer is not None:
-            writer.close()
+        if writer is not None:  # the run failed: no output that looks complete (the journal stays)
+            writer.abort()
         stats = transport.stats()
         if own_transport:
             transport.close()
     links.close()
     result = _node_result(options, stats, robot, barrier, links, time.monotonic() - started, startup)
-    stats_path(options.output).write_text(json.dumps(result.to_dict(), indent=1))
+    write_text(stats_path(options.output), json.dumps(result.to_dict(), indent=1))
     return result
 
 

@@ -150,13 +150,12 @@ def merge_outputs(log: str | Path, outputs: Mapping[str, Sequence[str | Path]], 
     out_path = Path(output)
     # the merged output says which method made it when every node output agrees
     methods = {_recorded_method(p) for paths in outputs.values() for p in paths} - {None}
-    writer = FrameWriter(out_path, scenario, run={"method": methods.pop()} if len(methods) == 1 else None)
-    try:
+    run = {"method": methods.pop()} if len(methods) == 1 else None
+    sources = [log, *(p for paths in outputs.values() for p in paths)]
+    with FrameWriter(out_path, scenario, run=run, inputs=sources) as writer:  # removed again if this fails
         for index, frame in enumerate(data.frames):
             reports = [FrameReport(tracks[r].get(index), tuple(alignments[r].get(index, ()))) for r in scenario.robots]
             writer.write_frame((frame.odometry.get(r) for r in scenario.robots), reports)
-    finally:
-        writer.close()
     return MergeResult(
         output=out_path,
         frames=len(data.frames),

@@ -71,6 +71,7 @@ from ..extras import require
 from ..io import Log, LogReader, read_log
 from ..io.messages import FrameAlignment, GroundTruthObjects, Odometry, Scenario, Tracks
 from ..io.reader import STAMP_TOLERANCE
+from ..outputs import AtomicFile
 
 __all__ = [
     "ROBOT_COLORS",
@@ -167,13 +168,15 @@ class FoxgloveExporter:
     Args:
         log: the replayed log (path), read here, separately from the replay, for odometry and (if present)
             ground truth; or an already read :class:`~motlee_graph.io.Log`, used as it is.
-        path: the Foxglove MCAP file to write (overwritten).
+        path: the Foxglove MCAP file to write (replaced once complete: :class:`~motlee_graph.outputs.AtomicFile`).
         method: the replay's method, recorded in the metadata.
         options: drawing options.
         lenient: read the log leniently (skip bad messages with a warning), as the replay does.
+        inputs: files ``path`` must not be (:class:`~motlee_graph.outputs.OutputError`).
 
     Call it as ``exporter(stamp, outputs)`` after each frame (``outputs``: robot -> FrameOutput), then
-    :meth:`close`; or use it as a context manager. See the module docstring for the topics.
+    :meth:`close` (or :meth:`abort`, which leaves no file); or use it as a context manager. See the module
+    docstring for the topics.
     """
 
     def __init__(
@@ -184,6 +187,7 @@ class FoxgloveExporter:
         method: str | None = None,
         options: FoxgloveOptions | None = None,
         lenient: bool = False,
+        inputs=(),
     ):
         foxglove = require("foxglove", "viz", "the Foxglove export (--foxglove)")
 
@@ -199,10 +203,14 @@ class FoxgloveExporter:
         self._index = 0
         self.has_groundtruth = data.has_groundtruth
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self.method = method
         self._context = foxglove.Context()
-        self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._context)
+        self._file = AtomicFile(self.path, [*inputs, None if isinstance(log, Log) else log])
+        try:
+            self._writer = foxglove.open_mcap(self._file.stream, context=self._context)
+        except BaseException:
+            self._file.abort()
+            raise
         self._closed = False
         self._channels: dict[str, object] = {}
         self._counts: dict[str, int] = {}
@@ -552,14 +560,30 @@ class FoxgloveExporter:
         """Finish the file; returns what was written (idempotent)."""
         if not self._closed:
             self._closed = True
-            self._writer.close()
+            try:
+                self._writer.close()
+                self._file.commit()
+            finally:
+                self._file.abort()  # does nothing once committed
         return FoxgloveSummary(self.path, self.frames, self.has_groundtruth, dict(self._counts))
+
+    def abort(self) -> None:
+        """Give the file up (the replay failed): nothing is left at ``path`` but what was there before."""
+        if not self._closed:
+            self._closed = True
+            try:
+                self._writer.close()
+            finally:
+                self._file.abort()
 
     def __enter__(self) -> FoxgloveExporter:
         return self
 
-    def __exit__(self, *exc) -> None:
-        self.close()
+    def __exit__(self, exc_type, *exc) -> None:
+        if exc_type is None:
+            self.close()
+        else:
+            self.abort()
 
 
 def export_output(
@@ -575,7 +599,8 @@ def export_output(
     from ..robot import FrameOutput
 
     out = output if isinstance(output, Log) else read_log(output, groundtruth=False)
-    with FoxgloveExporter(log, path, method=method, options=options) as exporter:
+    source = None if isinstance(output, Log) else output
+    with FoxgloveExporter(log, path, method=method, options=options, inputs=[source]) as exporter:
         for frame in out.frames:
             outputs = {}
             for robot in out.scenario.robots:

@@ -38,6 +38,7 @@ from ..experiments import METRIC_LABELS
 from ..extras import require
 from ..io import read_run_metadata
 from ..io.frames import config_path
+from ..outputs import atomic_open, check_outputs
 
 __all__ = [
     "METHOD_COLORS",
@@ -70,6 +71,7 @@ _OTHER_COLORS = ("#d62728", "#9467bd", "#8c564b", "#e377c2", "#bcbd22", "#17becf
 _FIGSIZE = (6.4, 3.6)
 _DPI = 100
 _NEES_FLOOR = 1e-3
+_FIGURES = ("window_mota.png", "alignment_error.png", "nees.png")  # what plot_runs writes
 """plot_nees draws NEES values (and their means) below this at this value, on its log axis."""
 
 
@@ -89,8 +91,8 @@ def _figure(rows: int = 1, cols: int = 1, height: float | None = None):
 
 def _save(figure, path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path, format="png", dpi=_DPI)
+    with atomic_open(path, "wb") as stream:  # a figure is there whole or not at all
+        figure.savefig(stream, format="png", dpi=_DPI)
     return path
 
 
@@ -526,6 +528,8 @@ def plot_runs(
         if not output.is_file():
             raise FileNotFoundError(f"replay output not found: {output}")
     _check_scenarios(log, outputs)
+    directory = Path(output_dir)
+    check_outputs([directory / name for name in _FIGURES], [log, *outputs])  # before the scoring
     labels = _unique_labels(outputs)
 
     evaluations: dict[str, EvaluationResult] = {}
@@ -538,7 +542,6 @@ def plot_runs(
     finally:
         bar.close()
 
-    directory = Path(output_dir)
     directory.mkdir(parents=True, exist_ok=True)
     paths = [plot_window_mota(evaluations, directory / "window_mota.png", title=f"sliding-window MOTA, {log.name}")]
     skipped: list[str] = []
