@@ -319,7 +319,7 @@ def _collect(runs: list[_Run]) -> tuple[dict[str, list[Path]], list[dict]]:
     outputs: dict[str, list[Path]] = {}
     nodes = []
     for run in runs:
-        if run.output.exists():
+        if run.output.exists() or journal_path(run.output).exists():  # a node that died left only its journal
             outputs.setdefault(run.robot, []).append(run.output)
         stats = stats_path(run.output)
         if stats.exists():
