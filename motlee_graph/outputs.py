@@ -2,9 +2,9 @@
 
 Every file the library and the command line write goes through this module:
 
-* :func:`check_outputs` refuses, with :class:`OutputError`, an output path that is a directory, that is one of
-  the run's inputs (the same path, or the same file through a symbolic or hard link: ``os.path.samefile``),
-  or that two outputs of the run share.
+* :func:`check_outputs` refuses, with :class:`OutputError`, an output path that is a directory (or inside a
+  file), that is one of the run's inputs (the same path, or the same file through a symbolic or hard link:
+  ``os.path.samefile``), or that two outputs of the run share.
 * :class:`AtomicFile` writes a file under a temporary name in its own directory, ``NAME.<pid>-<hex>.partial``,
   and renames it to ``NAME`` (``os.replace``, atomic on POSIX) only when it is complete. A reader thus sees
   the old file or the whole new one, never half of one; a failure removes the partial file, and a process
@@ -59,6 +59,9 @@ def check_outputs(outputs: Iterable[PathLike | None], inputs: Iterable[PathLike 
     for output in (Path(p) for p in outputs if p is not None):
         if output.is_dir():
             raise OutputError(f"output {output} is a directory; give a file name")
+        home = next((p for p in Path(os.path.abspath(output)).parents if p.exists()), None)
+        if home is not None and not home.is_dir():
+            raise OutputError(f"cannot write output {output}: {home} is a file, not a directory")
         for source in inputs:
             if same_file(output, source):
                 how = "" if os.path.abspath(output) == os.path.abspath(source) else " (through a link)"

@@ -47,6 +47,8 @@ class ReplayResult:
     wall_time: float
     rejected_messages: dict[str, dict[str, int]] = field(default_factory=dict)
     frames_without_odometry: dict[str, int] = field(default_factory=dict)
+    frames_unreported: dict[str, int] = field(default_factory=dict)
+    """Per robot, the frames before its first odometry, in which it reported nothing."""
     log_rejections: int = 0
     node_seconds_per_frame: dict[str, float] = field(default_factory=dict)
 
@@ -189,6 +191,7 @@ def replay(
         wall_time=wall,
         rejected_messages={n: dict(r.rejected) for n, r in robots.items() if r.rejected},
         frames_without_odometry={n: r.frames_without_odometry for n, r in robots.items() if r.frames_without_odometry},
+        frames_unreported={n: r.frames_unreported for n, r in robots.items() if r.frames_unreported},
         log_rejections=len(data.rejections),
         node_seconds_per_frame={n: t / max(n_frames, 1) for n, t in team.node_seconds.items()},
     )

@@ -11,6 +11,12 @@ Each frame has two phases, as in the synchronous Kalman-Consensus filter:
 
 Bad messages (unknown sender, wrong receiver, a frame other than the current one, unknown type) are
 rejected with a logged error and counted in ``rejected``; the robot goes on.
+
+A robot that has had no odometry yet has no local frame: whatever it tracked or sent would be expressed in a
+frame of its own invention, and would mislead its neighbours. Until its first odometry it therefore senses
+nothing, sends nothing and reports nothing (:attr:`FrameOutput.tracks` is None); it says so once in the log,
+counts those frames in ``frames_unreported`` and the messages it received meanwhile in ``rejected``. A robot
+that loses its odometry later coasts on its last pose, as before.
 """
 
 from __future__ import annotations
@@ -43,10 +49,11 @@ class MessageRejected(ValueError):
 
 @dataclass(frozen=True)
 class FrameOutput:
-    """What a robot reports for one frame: its confirmed tracks, the alignment estimates it writes this frame,
-    and the neighbours whose track exchange it fused (in arrival order)."""
+    """What a robot reports for one frame: its confirmed tracks (None: it reports nothing, having had no
+    odometry yet), the alignment estimates it writes this frame, and the neighbours whose track exchange it
+    fused (in arrival order)."""
 
-    tracks: Tracks
+    tracks: Tracks | None
     alignments: tuple[FrameAlignment, ...]
     exchanges_from: tuple[str, ...] = ()
 
@@ -79,6 +86,9 @@ class Robot:
         self.landmark_map = landmark_map or LandmarkMap(name, config.mapping, landmark_class=scenario.landmark_class)
         self.rejected: Counter[str] = Counter()
         self.frames_without_odometry = 0
+        self.frames_unreported = 0
+        """Frames before the robot's first odometry, in which it reported and sent nothing."""
+        self._silent = False
         self._inbox: list[TrackExchange] = []
         self._maps: dict[str, MapShare] = {}
         self._own_map_snapshot = ()
@@ -102,6 +112,8 @@ class Robot:
             raise ValueError(f"{self.name}: got detections of {detections.robot!r}")
         self._frame_open = True
         self._stamp = stamp
+        if odometry is None and self._odometry is None:
+            return self._stay_silent(stamp)
         items = detections.detections if detections is not None else ()
         if odometry is None:
             self.frames_without_odometry += 1
@@ -134,6 +146,19 @@ class Robot:
             self._own_map_snapshot = self.landmark_map.entries(consume=True)
             outgoing.append(MapShare(self.name, stamp, self._own_map_snapshot, odometry.pose, odometry.covariance))
         return outgoing
+
+    def _stay_silent(self, stamp: float) -> list:
+        """Phase 1 of a frame before the first odometry: nothing to sense in, nothing to send."""
+        self.frames_without_odometry += 1
+        self.frames_unreported += 1
+        self._silent = True
+        if self.frames_unreported == 1:
+            logger.warning(
+                "%s: no odometry yet at stamp %.6f; it reports and sends nothing until its first odometry",
+                self.name,
+                stamp,
+            )
+        return []
 
     def hello(self, stamp: float) -> Hello:
         """The message announcing this robot (after a (re)start)."""
@@ -188,6 +213,13 @@ class Robot:
         if not self._frame_open:
             raise RuntimeError(f"{self.name}: finish_frame() without sense()")
         stamp = self._stamp
+        if self._silent:
+            unused = len(self._inbox) + len(self._maps)
+            if unused:
+                self.rejected["no odometry yet"] += unused  # counted, not logged one by one
+            self._inbox, self._maps = [], {}
+            self._silent = self._frame_open = False
+            return FrameOutput(None, ())
         inbox, self._inbox = self._inbox, []
         self.tracker.fuse(inbox, provisional_from=self._provisional_from)
         by_neighbor: dict[str, list] = {n: [] for n in self.neighbors}

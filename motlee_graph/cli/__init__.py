@@ -67,6 +67,10 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError, MissingExtra) as error:
         print(f"motlee-graph {args.command}: error: {error}", file=sys.stderr)
         return 1
+    except OSError as error:  # the system refused a file (permissions, a full disk, ...): one line, exit 1
+        where = f"{error.filename}: " if error.filename else ""
+        print(f"motlee-graph {args.command}: error: {where}{error.strerror or error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

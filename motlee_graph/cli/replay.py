@@ -60,7 +60,14 @@ def run(args: argparse.Namespace) -> int:
     for robot, reasons in result.rejected_messages.items():
         print(f"  {robot} rejected messages: {reasons}", file=sys.stderr)
     for robot, count in result.frames_without_odometry.items():
-        print(f"  {robot}: {count} frames without odometry (tracks coasted)", file=sys.stderr)
+        silent = result.frames_unreported.get(robot, 0)
+        if silent == count:
+            note = f"no odometry in {count} of {result.frames} frames: it reported nothing in them"
+        elif silent:
+            note = f"{count} frames without odometry ({silent} before its first: nothing reported; tracks coasted)"
+        else:
+            note = f"{count} frames without odometry (tracks coasted)"
+        print(f"  {robot}: {note}", file=sys.stderr)
     if result.log_rejections:
         print(f"  {result.log_rejections} bad log messages skipped (--lenient)", file=sys.stderr)
     return 0

@@ -3,11 +3,16 @@
 Config sections are frozen dataclasses. :func:`from_mapping` builds one from a (YAML) mapping, checking
 every key and type, and names the offending key by its dotted path (``tracker.gate_probability``).
 Each section validates its own ranges in ``__post_init__`` with :func:`require`.
+
+Every number must be finite and at most :data:`MAX_MAGNITUDE` in absolute value (YAML's ``.inf`` and
+``.nan`` are errors): the maths multiplies config values with one another and with log values, and this
+bound keeps every such product far from overflowing.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -18,9 +23,23 @@ import yaml
 
 from ..outputs import write_text
 
-__all__ = ["ConfigError", "dump_yaml", "from_mapping", "load_yaml", "replace_path", "require", "to_mapping"]
+__all__ = [
+    "MAX_MAGNITUDE",
+    "ConfigError",
+    "dump_yaml",
+    "from_mapping",
+    "load_yaml",
+    "replace_path",
+    "require",
+    "to_mapping",
+]
 
 T = TypeVar("T")
+
+MAX_MAGNITUDE = 1e12
+"""The largest absolute value of a config number (and of a log number, :mod:`motlee_graph.io.codec`): a
+product of 25 such values is still below 1e300, so no covariance, gain or distance the maths forms from them
+overflows a float."""
 
 
 class ConfigError(ValueError):
@@ -68,11 +87,11 @@ def _convert(value: Any, annotation: Any, path: str) -> Any:
     if annotation is float:
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise ConfigError(f"config key '{path}': expected a number, got {value!r}")
-        return float(value)
+        return float(_bounded(value, path))
     if annotation is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise ConfigError(f"config key '{path}': expected an integer, got {value!r}")
-        return value
+        return _bounded(value, path)
     if annotation is bool:
         if not isinstance(value, bool):
             raise ConfigError(f"config key '{path}': expected true or false, got {value!r}")
@@ -84,6 +103,13 @@ def _convert(value: Any, annotation: Any, path: str) -> Any:
     raise TypeError(f"unsupported config annotation {annotation!r} at {path}")
 
 
+def _bounded(value: int | float, path: str) -> int | float:
+    """``value`` if finite and within :data:`MAX_MAGNITUDE`, else :class:`ConfigError`."""
+    if not (math.isfinite(value) and abs(value) <= MAX_MAGNITUDE):  # NaN fails both
+        raise ConfigError(f"config key '{path}': {value!r} is not a finite number within +-{MAX_MAGNITUDE:g}")
+    return value
+
+
 def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -> T:
     """Build the dataclass ``cls`` from ``data``; missing keys take their defaults."""
     data = {} if data is None else data
@@ -91,7 +117,7 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
         raise ConfigError(f"config key '{path or '<root>'}': expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(set(data) - set(fields))
+    unknown = sorted(str(key) for key in set(data) - set(fields))  # YAML keys may be numbers too
     if unknown:
         where = f"{path}." if path else ""
         raise ConfigError(
@@ -120,13 +146,26 @@ def to_mapping(config: Any) -> Any:
 
 
 def load_yaml(path: str | Path) -> Any:
+    """The YAML document in ``path`` (``{}`` for an empty file).
+
+    Raises:
+        FileNotFoundError: no such file.
+        ConfigError: a directory, not UTF-8, not YAML, or nested too deeply to read.
+    """
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"config file not found: {path}")
+    if path.is_dir():
+        raise ConfigError(f"{path}: is a directory, not a config file (FILE.yaml)")
     try:
-        return yaml.safe_load(path.read_text()) or {}
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as error:
-        raise ConfigError(f"{path}: not valid YAML ({error})") from None
+        raise ConfigError(f"{path}: not valid YAML ({' '.join(str(error).split())})") from None
+    except UnicodeDecodeError as error:
+        raise ConfigError(f"{path}: not a UTF-8 text file ({error})") from None
+    except RecursionError:
+        raise ConfigError(f"{path}: YAML nested too deeply to read") from None
+    return {} if data is None else data
 
 
 def dump_yaml(config: Any, path: str | Path | None = None) -> str:

@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
@@ -19,6 +18,7 @@ from typing import Any
 import jsonschema
 import numpy as np
 
+from ..config.loader import MAX_MAGNITUDE
 from ._fastschema import compile_schema
 from .messages import (
     LOG_FORMAT_VERSION,
@@ -238,24 +238,22 @@ def encode(message) -> dict:
 # ---------------------------------------------------------------------------------------------- decoding
 
 
-_FLOAT_MAX = sys.float_info.max
-
-
 def _all_finite(value: Any) -> bool:
-    """Whether every number inside a JSON value is finite: the fast path of :func:`_first_non_finite`."""
+    """Whether every number inside a JSON value is finite and within :data:`MAX_MAGNITUDE`: the fast path
+    of :func:`_first_non_finite`."""
     stack = [value]
     while stack:
         item = stack.pop()
         kind = type(item)
         if kind is float:
-            if item - item != 0.0:  # NaN or infinity
+            if not -MAX_MAGNITUDE <= item <= MAX_MAGNITUDE:  # also NaN, which compares false
                 return False
         elif kind is list:
             stack.extend(item)
         elif kind is dict:
             stack.extend(item.values())
         elif kind is int:
-            if abs(item) > _FLOAT_MAX:
+            if abs(item) > MAX_MAGNITUDE:
                 return False
         elif kind is not str and kind is not bool and item is not None:
             return _first_non_finite(item) is None  # subclasses, other mappings: the careful way
@@ -263,12 +261,12 @@ def _all_finite(value: Any) -> bool:
 
 
 def _first_non_finite(value: Any, path: str = "") -> str | None:
-    """JSON path of the first NaN or infinity inside ``value``, or None."""
+    """JSON path of the first NaN, infinity or number beyond :data:`MAX_MAGNITUDE` inside ``value``, or None."""
     if isinstance(value, float):
-        return None if math.isfinite(value) else (path or "<message>")
+        return None if math.isfinite(value) and abs(value) <= MAX_MAGNITUDE else (path or "<message>")
     if isinstance(value, int) and not isinstance(value, bool):
-        # JSON integers are unbounded; one beyond float range cannot be a finite float.
-        return None if abs(value) <= sys.float_info.max else (path or "<message>")
+        # JSON integers are unbounded; compared as integers, so one beyond float range does not overflow.
+        return None if abs(value) <= MAX_MAGNITUDE else (path or "<message>")
     if isinstance(value, Mapping):
         for key, item in value.items():
             found = _first_non_finite(item, f"{path}.{key}" if path else str(key))
@@ -372,7 +370,9 @@ def decode(
         raise LogFormatError(topic, where, "<message>", f"message is a JSON {type(data).__name__}, not an object")
     bad = None if _all_finite(data) else _first_non_finite(data)
     if bad is not None:
-        raise LogFormatError(topic, where, bad, "non-finite number (NaN or infinity)")
+        raise LogFormatError(
+            topic, where, bad, f"non-finite number (NaN or infinity) or one beyond +-{MAX_MAGNITUDE:g}"
+        )
     if kind.schema == "Scenario":
         version = data.get("version")
         if isinstance(version, bool) or version != LOG_FORMAT_VERSION:

@@ -19,6 +19,7 @@ from pathlib import Path
 from mcap.decoder import DecoderFactory
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
+from zstandard import ZstdError
 
 from .codec import (
     GT_OBJECTS_TOPIC,
@@ -63,6 +64,27 @@ RUN_METADATA = "motlee_graph.run"
 """Name of the MCAP metadata record in which an output says what wrote it (``method``, ``motlee_graph``)."""
 
 
+CONTAINER_ERRORS = (
+    McapError,
+    ZstdError,  # a corrupt zstd chunk
+    RuntimeError,  # a corrupt lz4 chunk
+    struct.error,
+    EOFError,
+    ValueError,
+    IndexError,
+    KeyError,
+    OverflowError,
+)
+"""What the mcap library raises on a damaged file (its own errors, the decompressors' and those of parsing
+bytes): the reader turns each into one :class:`LogFormatError` naming the file."""
+
+
+def _describe(error: BaseException) -> str:
+    """One line for an exception of the mcap library (some carry none, e.g. ``EndOfFile()``)."""
+    text = " ".join(str(error).split())
+    return f"{type(error).__name__}: {text}" if text else type(error).__name__
+
+
 def read_run_metadata(path: str | Path) -> dict[str, str]:
     """The :data:`RUN_METADATA` record of an MCAP file (``{}`` when it has none, e.g. an input log).
 
@@ -78,8 +100,8 @@ def read_run_metadata(path: str | Path) -> dict[str, str]:
             for record in make_reader(stream).iter_metadata():
                 if record.name == RUN_METADATA:
                     return dict(record.metadata)
-    except (McapError, struct.error, ValueError) as error:
-        raise ValueError(f"{path}: not a readable MCAP file ({error})") from None
+    except CONTAINER_ERRORS as error:
+        raise ValueError(f"{path}: not a readable MCAP file ({_describe(error)})") from None
     return {}
 
 
@@ -124,6 +146,8 @@ class LogReader:
         self.path = Path(path)
         if not self.path.exists():
             raise FileNotFoundError(f"log file not found: {self.path}")
+        if self.path.is_dir():
+            raise LogFormatError(str(self.path), None, None, "is a directory, not a log file (LOG.mcap)")
         self.lenient = lenient
         self.groundtruth = groundtruth
         self.only_topics = None if topics is None else set(topics)
@@ -135,18 +159,25 @@ class LogReader:
     # ------------------------------------------------------------------------------------------ plumbing
 
     def _records(self, topics: Iterable[str] | None = None) -> Iterator:
-        """(schema, channel, message) records in file order; MCAP-level damage is a LogFormatError."""
+        """(schema, channel, message) records in file order; MCAP-level damage (a bad chunk, CRC or index)
+        is a LogFormatError naming the file and the last good message before it, in lenient mode too: a
+        chunk holds many messages, and which ones it held cannot be told once it does not decode."""
+        last = None  # the stamp of the last good record, to say where the damage is
         with self.path.open("rb") as stream:
             try:
-                reader = make_reader(stream)
+                reader = make_reader(stream, validate_crcs=True)
                 summary = reader.get_summary()
                 # The index can only narrow the read when it lists the channels.
                 wanted = None if topics is None or summary is None or not summary.channels else list(topics)
                 for record in reader.iter_messages(topics=wanted, log_time_order=False):
+                    last = record[2].log_time
                     if topics is None or record[1].topic in topics:
                         yield record
-            except (McapError, struct.error, EOFError) as error:
-                raise LogFormatError(str(self.path), None, None, f"not a readable MCAP file ({error})") from None
+            except CONTAINER_ERRORS as error:
+                where = "" if last is None else f" after the message at {_ns_to_s(last):.9f} s"
+                raise LogFormatError(
+                    str(self.path), None, None, f"not a readable MCAP file{where} ({_describe(error)})"
+                ) from None
 
     def _reject(self, error: LogFormatError) -> None:
         if not self.lenient:
@@ -172,6 +203,8 @@ class LogReader:
             return json.loads(message.data)
         except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise LogFormatError(topic, stamp, "<json>", f"invalid JSON ({error})") from None
+        except RecursionError:
+            raise LogFormatError(topic, stamp, "<json>", "JSON nested too deeply to read") from None
 
     # ------------------------------------------------------------------------------------------ /scenario
 
@@ -229,8 +262,10 @@ class LogReader:
         with self.path.open("rb") as stream:
             try:
                 summary = make_reader(stream).get_summary()
-            except (McapError, struct.error, EOFError) as error:
-                raise LogFormatError(str(self.path), None, None, f"not a readable MCAP file ({error})") from None
+            except CONTAINER_ERRORS as error:
+                raise LogFormatError(
+                    str(self.path), None, None, f"not a readable MCAP file ({_describe(error)})"
+                ) from None
         if summary is None or not summary.channels:
             return None
         return {channel.topic for channel in summary.channels.values() if self._wanted(channel.topic)}

@@ -286,7 +286,7 @@ class FoxgloveExporter:
         self._log_transforms(stamp, placements)
         for robot in self.scenario.robots:
             output = outputs.get(robot)
-            if output is not None:
+            if output is not None and output.tracks is not None:  # None: the robot reports nothing yet
                 self._log_tracks(stamp, output.tracks)
             self._log_poses(stamp, robot, truth.get(robot))
         static_due = (
