@@ -315,10 +315,11 @@ def test_non_finite_and_huge_config_numbers_are_rejected(tmp_path, text):
         load_config(path)
 
 
-def test_a_huge_config_integer_is_rejected(tmp_path):
+@pytest.mark.parametrize("digits", [23, 400])
+def test_a_huge_config_integer_is_rejected(tmp_path, digits):
     path = tmp_path / "config.yaml"
-    path.write_text("tracker:\n  confirm_hits: 10000000000000000000000\n")
-    with pytest.raises(ConfigError, match=r"tracker\.confirm_hits"):
+    path.write_text(f"tracker:\n  confirm_hits: 1{'0' * digits}\n  merge_distance: 1{'0' * digits}\n")
+    with pytest.raises(ConfigError, match=r"tracker\.(confirm_hits|merge_distance)"):
         load_config(path)
 
 

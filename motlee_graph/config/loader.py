@@ -12,7 +12,6 @@ bound keeps every such product far from overflowing.
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 import typing
 from collections.abc import Mapping
@@ -105,7 +104,7 @@ def _convert(value: Any, annotation: Any, path: str) -> Any:
 
 def _bounded(value: int | float, path: str) -> int | float:
     """``value`` if finite and within :data:`MAX_MAGNITUDE`, else :class:`ConfigError`."""
-    if not (math.isfinite(value) and abs(value) <= MAX_MAGNITUDE):  # NaN fails both
+    if not -MAX_MAGNITUDE <= value <= MAX_MAGNITUDE:  # false for NaN too; exact for integers of any size
         raise ConfigError(f"config key '{path}': {value!r} is not a finite number within +-{MAX_MAGNITUDE:g}")
     return value
 
@@ -117,7 +116,10 @@ def from_mapping(cls: type[T], data: Mapping[str, Any] | None, path: str = "") -
         raise ConfigError(f"config key '{path or '<root>'}': expected a mapping, got {type(data).__name__}")
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
-    unknown = sorted(str(key) for key in set(data) - set(fields))  # YAML keys may be numbers too
+    # YAML keys may be numbers, or strings with line breaks: named so that the error stays one line
+    unknown = sorted(
+        key if isinstance(key, str) and key.isprintable() else repr(key) for key in set(data) - set(fields)
+    )
     if unknown:
         where = f"{path}." if path else ""
         raise ConfigError(
