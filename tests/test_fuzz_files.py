@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 import yaml
 from conftest import BASE_STAMP, build_raw_log
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from motlee_graph.config import Config, ConfigError, from_mapping, load_config
@@ -117,6 +117,8 @@ def _mutate(data: bytes, edits) -> bytes:
 
 @fuzz(150)
 @given(compression=st.sampled_from(sorted(SEEDS)), edits=st.lists(_EDIT, min_size=1, max_size=4))
+@example(compression="none", edits=[("flip", 89, 1)])  # a chunk's data length: gigabytes (MemoryError once)
+@example(compression="none", edits=[("truncate", 8, 0)])  # shorter than a footer (OSError from a seek once)
 def test_a_mutated_mcap_raises_only_log_format_errors(compression, edits):
     path = SCRATCH / "mutated.mcap"
     path.write_bytes(_mutate(SEEDS[compression], edits))

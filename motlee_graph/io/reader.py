@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 import struct
 from collections import Counter
 from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -74,9 +76,35 @@ CONTAINER_ERRORS = (
     IndexError,
     KeyError,
     OverflowError,
+    OSError,  # e.g. a seek before the start of a file too short to have a footer
+    MemoryError,  # a damaged size field that asks a decompressor for more than there is memory
 )
 """What the mcap library raises on a damaged file (its own errors, the decompressors' and those of parsing
 bytes): the reader turns each into one :class:`LogFormatError` naming the file."""
+
+
+class _ClampedReads:
+    """A binary file whose ``read(n)`` never asks for more than is left in it. A damaged length field of an
+    MCAP record would otherwise have the read allocate the whole length (gigabytes) before finding the file
+    short; clamped, the read comes back short, as it would anyway, and mcap reports the end of the file."""
+
+    def __init__(self, stream):
+        self._stream = stream
+        self._size = os.fstat(stream.fileno()).st_size
+
+    def read(self, size: int = -1) -> bytes:
+        if size is not None and size >= 0:
+            size = min(size, max(0, self._size - self._stream.tell()))
+        return self._stream.read(size)
+
+    def __getattr__(self, name: str):
+        return getattr(self._stream, name)
+
+
+@contextmanager
+def _open_mcap(path: Path):
+    with path.open("rb") as stream:
+        yield _ClampedReads(stream)
 
 
 def _describe(error: BaseException) -> str:
@@ -96,7 +124,7 @@ def read_run_metadata(path: str | Path) -> dict[str, str]:
     if not path.is_file():
         raise FileNotFoundError(f"no such file: {path}")
     try:
-        with path.open("rb") as stream:
+        with _open_mcap(path) as stream:
             for record in make_reader(stream).iter_metadata():
                 if record.name == RUN_METADATA:
                     return dict(record.metadata)
@@ -163,7 +191,7 @@ class LogReader:
         is a LogFormatError naming the file and the last good message before it, in lenient mode too: a
         chunk holds many messages, and which ones it held cannot be told once it does not decode."""
         last = None  # the stamp of the last good record, to say where the damage is
-        with self.path.open("rb") as stream:
+        with _open_mcap(self.path) as stream:
             try:
                 reader = make_reader(stream, validate_crcs=True)
                 summary = reader.get_summary()
@@ -259,7 +287,7 @@ class LogReader:
 
     def _topics(self) -> set[str] | None:
         """The topics to read, from the file's index; None when the file has no index of its channels."""
-        with self.path.open("rb") as stream:
+        with _open_mcap(self.path) as stream:
             try:
                 summary = make_reader(stream).get_summary()
             except CONTAINER_ERRORS as error:
