@@ -35,6 +35,7 @@ from ..extras import require
 from ..io import LogReader
 from ..io.frames import config_path as config_beside
 from ..io.frames import journal_path
+from ..outputs import check_outputs
 from ..transport.zenoh import ZENOH_FEATURE
 from .faults import FaultConfig, Partition
 from .node import stats_path
@@ -339,10 +340,12 @@ def launch(options: LaunchOptions) -> LaunchResult:
     robots = scenario.robots
     _check_plans(options, robots)
     output = options.output
+    config_path = config_beside(output)
+    config_source = options.config if isinstance(options.config, str | Path) else None
+    check_outputs([output, config_path], [options.log, config_source])  # before any node starts
     output.parent.mkdir(parents=True, exist_ok=True)
     workdir = options.workdir or output.with_name(output.name + ".nodes")
     workdir.mkdir(parents=True, exist_ok=True)
-    config_path = config_beside(output)
     dump_yaml(cfg, config_path)
     ports = dict(zip(robots, free_ports(len(robots), options.host), strict=True))
     endpoint = {r: f"tcp/{options.host}:{p}" for r, p in ports.items()}
