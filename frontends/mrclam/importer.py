@@ -383,7 +383,8 @@ def import_mrclam(
         initial_alignment={robot_name(s): _pose(truth[s][0]) for s in subjects},
     )
     out = Path(out)
-    with LogWriter(out, validate=validate, inputs=[config_source]) as writer:
+    sources = [config_source, *(p for p in dataset.directory.iterdir() if p.is_file())]  # the dataset's files
+    with LogWriter(out, validate=validate, inputs=sources) as writer:
         writer.write(scenario)
         bar = tqdm(
             range(len(stamps)), desc="import-mrclam", unit="frame", disable=None if progress else True, file=sys.stderr
