@@ -58,8 +58,8 @@ def read_node_output(path: str | Path) -> NodeOutput:
             try:
                 record = json.loads(line)
                 topic, data = record["topic"], record["data"]
-            except (json.JSONDecodeError, KeyError, TypeError):
-                # the last line of a killed node may be cut short
+            except (json.JSONDecodeError, KeyError, TypeError, RecursionError):
+                # the last line of a killed node may be cut short (and no line may bring the merge down)
                 logger.warning("%s:%d: skipping an unreadable journal line", journal, number)
                 continue
             if topic == SCENARIO_TOPIC:
