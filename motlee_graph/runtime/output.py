@@ -59,8 +59,8 @@ def read_node_output(path: str | Path) -> NodeOutput:
             try:
                 record = json.loads(line)
                 topic, data = record["topic"], record["data"]
-            except (json.JSONDecodeError, KeyError, TypeError):
-                # the last line of a killed node may be cut short
+            except (json.JSONDecodeError, KeyError, TypeError, RecursionError):
+                # the last line of a killed node may be cut short (and no line may bring the merge down)
                 logger.warning("%s:%d: skipping an unreadable journal line", journal, number)
                 continue
             if topic == SCENARIO_TOPIC:
@@ -162,13 +162,11 @@ def merge_outputs(
     run = {"method": methods.pop()} if len(methods) == 1 else {}
     if incomplete:
         run["incomplete"] = incomplete
-    writer = FrameWriter(out_path, scenario, run=run or None)
-    try:
+    sources = [log, *(p for paths in outputs.values() for p in paths)]
+    with FrameWriter(out_path, scenario, run=run or None, inputs=sources) as writer:  # removed again if this fails
         for index, frame in enumerate(data.frames):
             reports = [FrameReport(tracks[r].get(index), tuple(alignments[r].get(index, ()))) for r in scenario.robots]
             writer.write_frame((frame.odometry.get(r) for r in scenario.robots), reports)
-    finally:
-        writer.close()
     return MergeResult(
         output=out_path,
         frames=len(data.frames),
