@@ -47,8 +47,8 @@ from ..extras import require
 from ..io import LogReader
 from ..io.frames import config_path as config_beside
 from ..io.frames import journal_path
-from ..transport.auth import generate_keys
 from ..outputs import check_outputs
+from ..transport.auth import generate_keys
 from ..transport.zenoh import ZENOH_FEATURE
 from .faults import FaultConfig, Partition
 from .node import stats_path
