@@ -194,6 +194,18 @@ def test_zero_covariance_is_accepted(raw_log):
     assert read_log(log.write()).frames[1].odometry["alpha"].covariance.sum() == 0.0
 
 
+def test_more_detections_than_the_documented_limit(raw_log):
+    from motlee_graph.io.codec import MAX_DETECTIONS
+
+    log = raw_log()
+    data = log.find("/bravo/detections", 1).data
+    data["detections"] = data["detections"][:1] * (MAX_DETECTIONS + 1)
+    error = rejected(log.write(), "/bravo/detections", T1, "detections")
+    assert f"at most {MAX_DETECTIONS}" in error.reason
+    data["detections"] = data["detections"][:MAX_DETECTIONS]
+    assert len(read_log(log.write()).frames[1].detections["bravo"].detections) == MAX_DETECTIONS
+
+
 # ------------------------------------------------------------------------------------------ time order
 
 

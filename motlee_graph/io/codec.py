@@ -36,6 +36,7 @@ from .messages import (
 )
 
 __all__ = [
+    "MAX_DETECTIONS",
     "SCHEMA_NAMES",
     "LogFormatError",
     "TopicKind",
@@ -62,6 +63,11 @@ GT_OBJECTS_TOPIC = "/groundtruth/objects"
 
 _SYMMETRY_TOL = 1e-6
 _PSD_TOL = 1e-6
+
+
+MAX_DETECTIONS = 10_000
+"""Detections in one ``/<robot>/detections`` message at most (a documented limit: every frame's cost is near
+linear in them, and a robot's exchange carries at most ``transport.wire.MAX_IDS`` = 10,000 track ids)."""
 
 
 class LogFormatError(ValueError):
@@ -405,6 +411,10 @@ def decode(
         return Odometry(kind.robot, stamp, _pose_from(data["pose"]), cov)
     if kind.schema == "Detections":
         items = data["detections"]
+        if len(items) > MAX_DETECTIONS:
+            raise LogFormatError(
+                topic, stamp, "detections", f"{len(items)} detections in one message; at most {MAX_DETECTIONS}"
+            )
         fields = [f"detections[{index}].covariance" for index in range(len(items))]
         covs = _check_covariances(topic, stamp, fields, [item["covariance"] for item in items], 2)
         detections = (Detection(i["class"], i["position"], c) for i, c in zip(items, covs, strict=True))
