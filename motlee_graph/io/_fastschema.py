@@ -98,18 +98,12 @@ def _compile(schema: Any, root: dict, depth: int = 0) -> Check:
             if value == {"type": "number"}:  # the common case, flat numeric arrays: no call per item
                 checks.append(lambda v: not isinstance(v, list) or all(type(i) is float or type(i) is int for i in v))
             else:
-                item = _compile(value, root, depth + 1)
-                checks.append(lambda v, item=item: not isinstance(v, list) or all(item(i) for i in v))
+                checks.append(_each_item(_compile(value, root, depth + 1)))
         elif key == "required":
             names = tuple(value)
             checks.append(lambda v, names=names: not isinstance(v, dict) or all(n in v for n in names))
         elif key == "properties":
-            props = {name: _compile(sub, root, depth + 1) for name, sub in value.items()}
-            checks.append(
-                lambda v, props=props: (
-                    not isinstance(v, dict) or all(check(v[name]) for name, check in props.items() if name in v)
-                )
-            )
+            checks.append(_each_property(tuple((name, _compile(sub, root, depth + 1)) for name, sub in value.items())))
         elif key == "additionalProperties":
             if "patternProperties" in schema:
                 raise _Unsupported("patternProperties")
@@ -125,9 +119,43 @@ def _compile(schema: Any, root: dict, depth: int = 0) -> Check:
             checks.append(lambda v, options=options: sum(1 for o in options if o(v)) == 1)
         else:
             raise _Unsupported(key)
-    if len(checks) == 1:
-        return checks[0]
-    return lambda v: all(check(v) for check in checks)
+    return checks[0] if len(checks) == 1 else _every(tuple(checks))
+
+
+# Loops rather than all() over generators: the checks run for every message read or written, and a generator
+# per object and per array costs more than the checks inside it.
+
+
+def _every(checks: tuple[Check, ...]) -> Check:
+    def check(v: Any) -> bool:
+        for one in checks:
+            if not one(v):
+                return False
+        return True
+
+    return check
+
+
+def _each_item(item: Check) -> Check:
+    def check(v: Any) -> bool:
+        if isinstance(v, list):
+            for i in v:
+                if not item(i):
+                    return False
+        return True
+
+    return check
+
+
+def _each_property(props: tuple[tuple[str, Check], ...]) -> Check:
+    def check(v: Any) -> bool:
+        if isinstance(v, dict):
+            for name, one in props:
+                if name in v and not one(v[name]):
+                    return False
+        return True
+
+    return check
 
 
 def compile_schema(schema: dict) -> Check | None:

@@ -18,6 +18,7 @@ from typing import Any
 
 import jsonschema
 import numpy as np
+import orjson
 
 from ._fastschema import compile_schema
 from .messages import (
@@ -43,6 +44,8 @@ __all__ = [
     "decode",
     "encode",
     "load_schema",
+    "parse_json",
+    "plainly_valid",
     "topic_for",
 ]
 
@@ -174,7 +177,7 @@ def _pose(p: Pose) -> dict:
 
 
 def _flat(matrix: np.ndarray) -> list[float]:
-    return [float(v) for v in np.asarray(matrix, dtype=float).ravel()]
+    return np.asarray(matrix, dtype=float).ravel().tolist()  # Python floats of the same values
 
 
 def encode(message) -> dict:
@@ -235,7 +238,85 @@ def encode(message) -> dict:
     raise TypeError(f"not a log message: {type(message).__name__}")
 
 
+def _finite(values) -> bool:
+    """Whether floats are all finite: their sum is NaN or infinite if one is (an overflow only says "not sure")."""
+    return math.isfinite(sum(values))
+
+
+def plainly_valid(topic: str, message, payload: dict, scenario: Scenario) -> bool:
+    """Whether ``payload = encode(message)`` is plainly a message that :func:`decode` accepts on ``topic``.
+
+    For the writer's own typed Odometry, Detections, Tracks and FrameAlignment: their shapes and types are
+    fixed by :mod:`.messages` and :func:`encode`, so what is left of the reader's checks is run on them
+    directly (the topic's robots, finite numbers, string ids, symmetric PSD covariances), without walking the
+    JSON schema. False means "not sure" (another type, or a possible breach): :func:`decode` then decides and
+    names the breach, so that nothing it would reject is written.
+    """
+    kind = classify_topic(topic)
+    kind_type = type(message)
+    if kind is None or kind.schema != kind_type.__name__ or kind.robot not in scenario.robots:
+        return False
+    if not _finite((payload["stamp"],)):
+        return False
+    if kind_type is Odometry:
+        return (
+            _finite(payload["pose"].values())
+            and _finite(payload["covariance"])
+            and _plainly_psd(payload["covariance"], 3)
+        )
+    if kind_type is FrameAlignment:
+        neighbor = payload["neighbor"]
+        return (
+            isinstance(neighbor, str)
+            and neighbor == kind.neighbor != kind.robot
+            and neighbor in scenario.robots
+            and _finite(payload["transform"].values())
+            and _finite(payload["covariance"])
+            and _plainly_psd(payload["covariance"], 3)
+        )
+    if kind_type is Detections:
+        return all(
+            isinstance(d["class"], str)
+            and _finite(d["position"])
+            and _finite(d["covariance"])
+            and _plainly_psd(d["covariance"], 2)
+            for d in payload["detections"]
+        )
+    if kind_type is Tracks:
+        return all(
+            isinstance(t["id"], str)
+            and _finite(t["position"])
+            and _finite(t["velocity"])
+            and _finite(t["covariance"])
+            and _plainly_psd(t["covariance"], 4)
+            for t in payload["tracks"]
+        )
+    return False
+
+
 # ---------------------------------------------------------------------------------------------- decoding
+
+
+_LONG_DIGITS = re.compile(rb"[0-9]{19}")
+
+
+def parse_json(data: bytes) -> Any:
+    """The JSON value of a message payload, exactly as ``json.loads`` parses it, but faster (orjson).
+
+    orjson is used only where it gives the same value: it refuses ``NaN``/``Infinity``, numbers beyond the
+    float range, lone surrogates and anything but UTF-8 (``json.loads`` then parses them as it always did,
+    so that validation rejects them with the same errors), and it reads integers beyond 64 bits as floats,
+    so a payload with a run of 19 digits goes to ``json.loads`` too.
+
+    Raises:
+        json.JSONDecodeError, UnicodeDecodeError: as ``json.loads`` does.
+    """
+    if _LONG_DIGITS.search(data) is None:
+        try:
+            return orjson.loads(data)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(data)
 
 
 _FLOAT_MAX = sys.float_info.max
@@ -307,17 +388,24 @@ def _stamp_of(data: Any) -> float | None:
     return None
 
 
+def _covariance_flaws(matrices: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Per matrix of a (k, n, n) stack: max |C - C^T|, the smallest eigenvalue of the symmetric part, and
+    whether each is beyond its tolerance (relative to the matrix's largest entry)."""
+    scale = np.maximum(np.max(np.abs(matrices), axis=(1, 2)), 1e-12)
+    asymmetry = np.max(np.abs(matrices - matrices.transpose(0, 2, 1)), axis=(1, 2))
+    smallest = np.linalg.eigvalsh(0.5 * (matrices + matrices.transpose(0, 2, 1)))[:, 0]
+    asymmetric = (asymmetry > _SYMMETRY_TOL * scale) & (asymmetry > 1e-12)
+    indefinite = (smallest < -_PSD_TOL * scale) & (smallest < -1e-12)
+    return asymmetry, smallest, asymmetric, indefinite
+
+
 def _check_covariances(topic: str, stamp: float | None, fields: list[str], flats: list, n: int) -> np.ndarray:
     """Check a batch of flat n x n covariances for symmetry and positive semi-definiteness, relative to
     each matrix's largest entry; returns them as a (k, n, n) array. Raises for the first bad one."""
     matrices = np.asarray(flats, dtype=float).reshape(len(flats), n, n)
     if not len(flats):
         return matrices
-    scale = np.maximum(np.max(np.abs(matrices), axis=(1, 2)), 1e-12)
-    asymmetry = np.max(np.abs(matrices - matrices.transpose(0, 2, 1)), axis=(1, 2))
-    smallest = np.linalg.eigvalsh(0.5 * (matrices + matrices.transpose(0, 2, 1)))[:, 0]
-    asymmetric = (asymmetry > _SYMMETRY_TOL * scale) & (asymmetry > 1e-12)
-    indefinite = (smallest < -_PSD_TOL * scale) & (smallest < -1e-12)
+    asymmetry, smallest, asymmetric, indefinite = _covariance_flaws(matrices)
     for index in np.flatnonzero(asymmetric | indefinite)[:1]:
         if asymmetric[index]:
             reason = f"covariance is not symmetric (max |C - C^T| = {asymmetry[index]:.3g})"
@@ -327,8 +415,72 @@ def _check_covariances(topic: str, stamp: float | None, fields: list[str], flats
     return matrices
 
 
-def _check_covariance(topic: str, stamp: float | None, field: str, flat: list[float], n: int) -> np.ndarray:
-    return _check_covariances(topic, stamp, [field], [flat], n)[0]
+def _smallest_eigenvalue(flat: list, n: int) -> float:
+    """The smallest eigenvalue of the symmetric part of a flat 2x2 or 3x3 matrix, in closed form.
+
+    2x2: ``(a + d) / 2 - hypot((a - d) / 2, b)``. 3x3: the trigonometric solution of the characteristic
+    cubic (O. K. Smith, 1961): with ``q = tr(A) / 3``, ``p = sqrt(tr((A - qI)^2) / 6)`` and
+    ``r = det((A - qI) / p) / 2``, the eigenvalues are ``q + 2p cos(acos(r) / 3 + 2 pi k / 3)``. Its error is
+    below ~2e-8 of the largest entry (``acos`` near +-1 loses half the digits) while the squares of the entries
+    do not overflow.
+    """
+    if n == 2:
+        a, b, c, d = flat
+        return 0.5 * (a + d) - math.hypot(0.5 * (a - d), 0.5 * (b + c))
+    a, b, c, d, e, f, g, h, i = flat
+    ab, ac, bc = 0.5 * (b + d), 0.5 * (c + g), 0.5 * (f + h)  # the symmetric part's off-diagonal
+    q = (a + e + i) / 3.0
+    off = ab * ab + ac * ac + bc * bc
+    p = math.sqrt(((a - q) ** 2 + (e - q) ** 2 + (i - q) ** 2 + 2.0 * off) / 6.0)
+    if p == 0.0:
+        return q  # a multiple of I
+    x, y, z = (a - q) / p, (e - q) / p, (i - q) / p
+    u, v, w = ab / p, ac / p, bc / p
+    r = 0.5 * (x * (y * z - w * w) - u * (u * z - w * v) + v * (u * w - y * v))
+    phi = math.acos(min(1.0, max(-1.0, r))) / 3.0
+    return q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0)
+
+
+def _plainly_psd(flat: list, n: int) -> bool:
+    """A fast sufficient test that a flat n x n covariance of plain floats passes :func:`_check_covariances`.
+
+    Symmetric within its tolerance, and then for 2x2 and 3x3 a closed-form smallest eigenvalue above half the
+    PSD tolerance (a margin of more than twenty times the closed form's worst error); for larger ones a
+    Cholesky factorisation of the symmetric part that succeeds, which bounds the smallest eigenvalue below by
+    about ``-n^2 eps`` of the largest entry (its backward error), far inside the tolerance. False means "not
+    sure" (also for a singular n x n with n > 3): then :func:`_check_covariances` decides.
+    """
+    scale = max(max(map(abs, flat)), 1e-12)
+    if scale > 1e150:
+        return False  # squares would overflow
+    asymmetry = max([abs(flat[r * n + c] - flat[c * n + r]) for r in range(n) for c in range(r)], default=0.0)
+    if asymmetry > _SYMMETRY_TOL * scale and asymmetry > 1e-12:
+        return False
+    if n <= 3:
+        return _smallest_eigenvalue(flat, n) >= -0.5 * _PSD_TOL * scale  # False for NaN too
+    lower: list[list[float]] = []  # Cholesky rows of the symmetric part
+    for r in range(n):
+        row = []
+        for c in range(r + 1):
+            other = lower[c] if c < r else row
+            value = 0.5 * (flat[r * n + c] + flat[c * n + r]) - sum(row[k] * other[k] for k in range(c))
+            if c < r:
+                row.append(value / lower[c][c])
+            elif value > 0.0:
+                row.append(math.sqrt(value))
+            else:
+                return False
+        lower.append(row)
+    return True
+
+
+def _check_small_covariances(topic: str, stamp: float | None, fields: list[str], flats: list, n: int) -> None:
+    """:func:`_check_covariances` for flat 2x2 or 3x3 covariances of plain floats, without numpy for the many
+    that are plainly PSD (one ``eigvalsh`` per message costs more than the closed form for all its rows)."""
+    for flat in flats:
+        if not _plainly_psd(flat, n):
+            _check_covariances(topic, stamp, fields, flats, n)
+            return
 
 
 def _pose_from(data: Mapping) -> Pose:
@@ -401,12 +553,13 @@ def decode(
         if kind.neighbor == kind.robot:
             raise LogFormatError(topic, stamp, "<topic>", "a robot has no frame alignment to itself")
     if kind.schema == "Odometry":
-        cov = _check_covariance(topic, stamp, "covariance", data["covariance"], 3)
-        return Odometry(kind.robot, stamp, _pose_from(data["pose"]), cov)
+        _check_small_covariances(topic, stamp, ["covariance"], [data["covariance"]], 3)
+        return Odometry(kind.robot, stamp, _pose_from(data["pose"]), data["covariance"])
     if kind.schema == "Detections":
         items = data["detections"]
+        covs = [item["covariance"] for item in items]
         fields = [f"detections[{index}].covariance" for index in range(len(items))]
-        covs = _check_covariances(topic, stamp, fields, [item["covariance"] for item in items], 2)
+        _check_small_covariances(topic, stamp, fields, covs, 2)
         detections = (Detection(i["class"], i["position"], c) for i, c in zip(items, covs, strict=True))
         return Detections(kind.robot, stamp, tuple(detections))
     if kind.schema == "GroundTruthPoses":
@@ -429,8 +582,8 @@ def decode(
     if kind.schema == "FrameAlignment":
         if data["neighbor"] != kind.neighbor:
             raise LogFormatError(topic, stamp, "neighbor", f"neighbor {data['neighbor']!r} does not match the topic")
-        cov = _check_covariance(topic, stamp, "covariance", data["covariance"], 3)
-        return FrameAlignment(kind.robot, kind.neighbor, stamp, _pose_from(data["transform"]), cov)
+        _check_small_covariances(topic, stamp, ["covariance"], [data["covariance"]], 3)
+        return FrameAlignment(kind.robot, kind.neighbor, stamp, _pose_from(data["transform"]), data["covariance"])
     raise AssertionError(kind)
 
 

@@ -27,6 +27,7 @@ from .codec import (
     LogFormatError,
     classify_topic,
     decode,
+    parse_json,
     topic_for,
 )
 from .messages import (
@@ -56,7 +57,7 @@ class JsonDecoderFactory(DecoderFactory):
     def decoder_for(self, message_encoding, schema):
         if message_encoding != "json":
             return None
-        return lambda data: json.loads(data)
+        return parse_json
 
 
 RUN_METADATA = "motlee_graph.run"
@@ -169,7 +170,7 @@ class LogReader:
                 topic, stamp, "<schema>", f"schema encoding {schema.encoding!r}, expected 'jsonschema'"
             )
         try:
-            return json.loads(message.data)
+            return parse_json(message.data)
         except (json.JSONDecodeError, UnicodeDecodeError) as error:
             raise LogFormatError(topic, stamp, "<json>", f"invalid JSON ({error})") from None
 

@@ -9,7 +9,7 @@ from pathlib import Path
 from mcap.writer import CompressionType, IndexType, Writer
 
 from .. import __version__
-from .codec import SCENARIO_TOPIC, decode, encode, load_schema, topic_for
+from .codec import SCENARIO_TOPIC, decode, encode, load_schema, plainly_valid, topic_for
 from .messages import Scenario
 from .reader import RUN_METADATA, STAMP_TOLERANCE
 
@@ -119,8 +119,8 @@ class LogWriter:
             raise ValueError(f"{self.path}: write /scenario before {topic}")
         stamp = float(message.stamp)
         payload = encode(message)
-        if self.validate:
-            decode(topic, payload, self._scenario)
+        if self.validate and not plainly_valid(topic, message, payload, self._scenario):
+            decode(topic, payload, self._scenario)  # the reader's own checks decide, and name the breach
         last = self._last_stamp.get(topic)
         if last is not None and stamp < last:
             raise ValueError(f"{topic}: stamp {stamp} goes backwards (previous {last})")
