@@ -59,10 +59,39 @@ def xyt(pose: gtsam.Pose2) -> np.ndarray:
     return np.array([pose.x(), pose.y(), pose.theta()])
 
 
+class _Recent:
+    """The last few results of a pure function of one key, kept because a frame asks for the same one many
+    times (the same T_i^j's rotation and Sigma_i^j's square root for every row and message of a neighbour).
+    Results are read-only arrays, so a caller cannot change what another one gets."""
+
+    def __init__(self, size: int = 64):
+        self.size = size
+        self.results: dict = {}
+
+    def get(self, key, compute):
+        result = self.results.get(key)
+        if result is None:
+            if len(self.results) >= self.size:
+                self.results.clear()
+            result = compute()
+            result.setflags(write=False)
+            self.results[key] = result
+        return result
+
+
+_ROTATIONS = _Recent()
+_SQRTS = _Recent()
+
+
 def rotation(theta: float) -> np.ndarray:
-    """2x2 rotation matrix R(theta)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]])
+    """2x2 rotation matrix R(theta), read-only."""
+    theta = float(theta)
+
+    def compute() -> np.ndarray:
+        c, s = np.cos(theta), np.sin(theta)
+        return np.array([[c, -s], [s, c]])
+
+    return _ROTATIONS.get(theta.hex(), compute)  # hex: -0.0 and 0.0 are different keys
 
 
 def pose_to_matrix(pose: gtsam.Pose2) -> np.ndarray:
@@ -100,10 +129,15 @@ def nearest_spd(matrix: np.ndarray, floor: float = 0.0) -> np.ndarray:
 def covariance_sqrt(covariance: np.ndarray) -> np.ndarray:
     """The symmetric square root L of a covariance, ``L L^T = L^2 = Sigma`` (the spectrum clipped at 0).
 
-    Unlike a Cholesky factor it is defined for a singular Sigma and varies smoothly with it.
+    Unlike a Cholesky factor it is defined for a singular Sigma and varies smoothly with it. Read-only.
     """
-    values, vectors = np.linalg.eigh(symmetrize(np.asarray(covariance, dtype=float)))
-    return symmetrize((vectors * np.sqrt(np.maximum(values, 0.0))[..., None, :]) @ np.swapaxes(vectors, -1, -2))
+    covariance = np.asarray(covariance, dtype=float)
+
+    def compute() -> np.ndarray:
+        values, vectors = np.linalg.eigh(symmetrize(covariance))
+        return symmetrize((vectors * np.sqrt(np.maximum(values, 0.0))[..., None, :]) @ np.swapaxes(vectors, -1, -2))
+
+    return _SQRTS.get((covariance.shape, covariance.tobytes()), compute)
 
 
 def right_to_left_covariance(pose: gtsam.Pose2, covariance: np.ndarray) -> np.ndarray:

@@ -131,7 +131,8 @@ class TrackBank:
         """
         sensitivity = self.bias_sensitivity[rows]
         if exclude in self.bias_senders:
-            sensitivity = np.delete(sensitivity, self.bias_senders.index(exclude), axis=1)
+            slots = [slot for slot, sender in enumerate(self.bias_senders) if sender != exclude]
+            sensitivity = sensitivity[:, slots]
         if not sensitivity.shape[1]:
             return self.covariances[rows]
         return self.covariances[rows] + np.einsum("nkia,nkja->nij", sensitivity, sensitivity)
