@@ -28,7 +28,9 @@ SIZES = ((3, 4), (6, 32), (20, 100))
 TARGETS_MS = {(3, 4): 0.5, (6, 32): 5.0}
 
 
-def run(robots: int, people: int, frames: int, seed: int = 0) -> float:
+def run(robots: int, people: int, frames: int, seed: int = 0, clock=time.perf_counter) -> float:
+    """Milliseconds per robot per frame, timed with ``clock`` (wall time; ``time.process_time`` for CPU time,
+    which a busy machine inflates less)."""
     rng = np.random.default_rng(seed)
     side = max(10.0, np.sqrt(people) * 5.0)
     poses = [gtsam.Pose2(*rng.uniform(-side / 2, side / 2, 2), rng.uniform(-np.pi, np.pi)) for _ in range(robots)]
@@ -51,7 +53,7 @@ def run(robots: int, people: int, frames: int, seed: int = 0) -> float:
             noisy = local[seen] + rng.normal(0, 0.1, (seen.sum(), 2))
             detections[n] = [Detection("person", z, cov) for z in noisy]
         stamp = 1000.0 + 0.1 * k
-        tic = time.perf_counter()
+        tic = clock()
         for n, pose in zip(names, poses, strict=True):
             trackers[n].begin_frame(stamp, pose, np.zeros((3, 3)), detections[n])
         inbox = {n: [] for n in names}
@@ -62,7 +64,7 @@ def run(robots: int, people: int, frames: int, seed: int = 0) -> float:
         for n in names:
             trackers[n].fuse(inbox[n])
         if k >= 20:  # leave out the start, while the tracks are created
-            elapsed += time.perf_counter() - tic
+            elapsed += clock() - tic
     return elapsed / ((frames - 20) * robots) * 1e3
 
 
