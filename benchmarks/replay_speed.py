@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import signal
 import statistics
 import subprocess
 import sys
@@ -207,6 +208,8 @@ def main() -> int:
     parser.add_argument("--skip-tracker", action="store_true")
     parser.add_argument("--output", type=Path, help="also write the tables (markdown) there")
     args = parser.parse_args()
+    # a terminated benchmark still kills its subprocess and removes its worktree (run and finally below)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     with tempfile.TemporaryDirectory(prefix="replay-speed-") as scratch_name:
         scratch = Path(scratch_name)
         reference = args.reference_root or checkout(args.reference, scratch / "reference")
