@@ -69,3 +69,4 @@ benchmarks: install
 	mkdir -p docs/results
 	$(BIN)/python benchmarks/tracker_speed.py | tee docs/results/tracker_speed.md
 	$(BIN)/python benchmarks/smoother_speed.py | tee docs/results/smoother_speed.md
+	$(BIN)/python benchmarks/replay_speed.py --methods graph arun none groundtruth --output docs/results/replay_speed.md

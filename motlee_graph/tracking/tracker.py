@@ -238,30 +238,47 @@ class KCFTracker:
         self._frame_open = False
 
     def _take(self, exchange: TrackExchange, intake: Intake) -> None:
-        """Pair ``exchange``'s rows with local tracks and add what they carry to the frame's KCF sums."""
+        """Pair ``exchange``'s rows with local tracks and add what they carry to the frame's KCF sums.
+
+        One pass over the pairs, in order, does what changes the bank (adoptions, re-acquisitions); the sums of
+        the other rows are then added all at once. A local row is paired at most once per exchange, so every
+        element gets the same single addition as it would row by row.
+        """
         bank, frame = self.bank, self._frame
         sender_lost = exchange.staleness >= self.config.coast_frames
         slot = bank.bias_slot(exchange.sender) if exchange.bias_loadings is not None else None
         pairs = self.mapper.map(exchange, bank, intake.lost_before, frame.reinitialised, self.gate_scale)
+        foreign: list[int] = []
+        local: list[int] = []
+        mixed: list[bool] = []  # rows that take the consensus term
         for foreign_row, local_row in pairs:
             intake.take(exchange, foreign_row)
             lost = intake.lost_before
             if local_row is None:
-                local_row = self._adopt(exchange, foreign_row, intake)
+                local_row, consensus = self._adopt(exchange, foreign_row, intake), False
             elif lost[local_row] and exchange.observed[foreign_row] and not frame.reinitialised[local_row]:
                 self._reacquired_by(exchange, foreign_row, local_row, slot)
                 continue
-            elif not (lost[local_row] or frame.reinitialised[local_row] or sender_lost[foreign_row]):
-                frame.consensus[local_row] += exchange.states[foreign_row] - bank.states[local_row]
-            frame.neighbor_staleness[local_row] = min(
-                frame.neighbor_staleness[local_row], int(exchange.staleness[foreign_row])
-            )
-            if exchange.observed[foreign_row]:
-                matrix = exchange.info_matrices[foreign_row]
-                frame.add_information(local_row, exchange.info_vectors[foreign_row], matrix)
-                intake.co_observed.append((local_row, foreign_row, exchange))
-                if slot is not None:
-                    intake.biased.append((local_row, slot, matrix @ exchange.bias_loadings[foreign_row]))
+            else:
+                consensus = not (lost[local_row] or frame.reinitialised[local_row] or sender_lost[foreign_row])
+            foreign.append(foreign_row)
+            local.append(local_row)
+            mixed.append(consensus)
+        if not foreign:
+            return
+        f, rows, mixed_rows = np.array(foreign), np.array(local), np.array(mixed)
+        frame.consensus[rows[mixed_rows]] += exchange.states[f[mixed_rows]] - bank.states[rows[mixed_rows]]
+        frame.neighbor_staleness[rows] = np.minimum(frame.neighbor_staleness[rows], exchange.staleness[f])
+        seen = exchange.observed[f]
+        f, rows = f[seen], rows[seen]
+        frame.info_vectors[rows] += exchange.info_vectors[f]
+        frame.info_matrices[rows] += exchange.info_matrices[f]
+        frame.observed[rows] = True
+        for local_row, foreign_row in zip(rows.tolist(), f.tolist(), strict=True):
+            intake.co_observed.append((local_row, foreign_row, exchange))
+            if slot is not None:
+                weighted = exchange.info_matrices[foreign_row] @ exchange.bias_loadings[foreign_row]
+                intake.biased.append((local_row, slot, weighted))
 
     def _adopt(self, exchange: TrackExchange, row: int, intake: Intake) -> int:
         """Start a local copy of a neighbour's confirmed track, keeping its team-wide id."""
