@@ -119,3 +119,19 @@ def test_a_log_with_a_long_gap_replays_quickly_with_valid_outputs(tmp_path, meth
     assert len(after_gap) == 30 and all(set(f.tracks) == set(result.robots) for f in after_gap)
     covariances = [np.asarray(t.covariance) for f in out.frames for m in f.tracks.values() for t in m.tracks]
     assert covariances and all(np.isfinite(c).all() for c in covariances)
+
+
+def test_the_frame_period_is_re_estimated_every_tenth_step_also_once_the_window_is_full(monkeypatch):
+    from motlee_graph.tracking import management
+
+    calls = []
+    real_median = management.np.median
+    monkeypatch.setattr(management.np, "median", lambda values: calls.append(1) or real_median(values))
+    clock = FrameClock(window=50, warmup=5)
+    for _ in range(200):
+        clock.missed(DT)
+    assert clock.period == pytest.approx(DT)
+    assert len(calls) == 1 + 200 // 10  # at the warmup, then every tenth step: not once a frame
+    for _ in range(60):  # a faster log: the window holds only the new steps within 60 steps
+        clock.missed(DT / 2)
+    assert clock.period == pytest.approx(DT / 2)

@@ -65,6 +65,7 @@ class FrameClock:
 
     def __init__(self, window: int = 50, warmup: int = 5):
         self._steps: deque[float] = deque(maxlen=window)
+        self._count = 0  # ordinary steps seen (the window holds the last of them)
         self._warmup = warmup
         self._period: float | None = None
 
@@ -81,7 +82,9 @@ class FrameClock:
         if self._period is not None and dt > 2.0 * self._period:
             return int(min(round(dt / self._period), _MAX_MISSED)) - 1
         self._steps.append(dt)
-        if len(self._steps) >= self._warmup and (self._period is None or len(self._steps) % 10 == 0):
+        self._count += 1
+        # every tenth step: counted on the steps, since a full window's length no longer changes
+        if self._count >= self._warmup and (self._period is None or self._count % 10 == 0):
             self._period = float(np.median(self._steps))
         return 0
 
