@@ -420,9 +420,9 @@ def _smallest_eigenvalue(flat: list, n: int) -> float:
 
     2x2: ``(a + d) / 2 - hypot((a - d) / 2, b)``. 3x3: the trigonometric solution of the characteristic
     cubic (O. K. Smith, 1961): with ``q = tr(A) / 3``, ``p = sqrt(tr((A - qI)^2) / 6)`` and
-    ``r = det((A - qI) / p) / 2``, the eigenvalues are ``q + 2p cos(acos(r) / 3 + 2 pi k / 3)``. Its error is
-    below ~2e-8 of the largest entry (``acos`` near +-1 loses half the digits) while the squares of the entries
-    do not overflow.
+    ``r = det((A - qI) / p) / 2``, the eigenvalues are ``q + 2p cos(acos(r) / 3 + 2 pi k / 3)``. ``acos`` near +-1
+    loses half the digits, so its error is up to about 4e-8 of the largest entry (2e-8 in the tests), while
+    the squares of the entries do not overflow.
     """
     if n == 2:
         a, b, c, d = flat
@@ -445,7 +445,7 @@ def _plainly_psd(flat: list, n: int) -> bool:
     """A fast sufficient test that a flat n x n covariance of plain floats passes :func:`_check_covariances`.
 
     Symmetric within its tolerance, and then for 2x2 and 3x3 a closed-form smallest eigenvalue above half the
-    PSD tolerance (a margin of more than twenty times the closed form's worst error); for larger ones a
+    PSD tolerance (a margin of more than ten times the closed form's worst error); for larger ones a
     Cholesky factorisation of the symmetric part that succeeds, which bounds the smallest eigenvalue below by
     about ``-n^2 eps`` of the largest entry (its backward error), far inside the tolerance. False means "not
     sure" (also for a singular n x n with n > 3): then :func:`_check_covariances` decides.
