@@ -304,6 +304,8 @@ class PedestriansConfig:
       bundled excerpt in ``frontends/simulator/eth_ucy/``. If no file can be found the synthetic walker is used, with a
       warning.
       A window in which the person mostly stands still is used only with probability ``pause_probability``.
+      ``speed_scale`` plays the real segments back that many times faster (every walking speed times
+      ``speed_scale``; 1 = as recorded).
     * ``source: synthetic`` is a smooth random-waypoint walk at ``walk_speed`` = [min, max] [m/s] that pauses
       at a waypoint with probability ``pause_probability`` for ``pause_duration`` = [min, max] [s].
 
@@ -323,9 +325,15 @@ class PedestriansConfig:
     pause_probability: float = 0.15
     pause_duration: tuple[float, ...] = (1.0, 4.0)
     min_separation: float = 0.6
+    speed_scale: float = 1.0
 
     def __post_init__(self):
         require(self.count >= 0, "count", f"must be >= 0, got {self.count}")
+        require(
+            _finite(self.speed_scale) and 0.25 <= self.speed_scale <= 4.0,
+            "speed_scale",
+            f"must be in [0.25, 4], got {self.speed_scale}",
+        )
         require(_finite(self.radius) and self.radius > 0, "radius", f"must be > 0, got {self.radius}")
         require(
             _finite(self.min_separation) and 0 <= self.min_separation <= 3.0,

@@ -30,7 +30,7 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 
@@ -536,6 +536,8 @@ def chain_segments(
     """
     if not tracks:
         raise ValueError("no real trajectories to chain")
+    if config.speed_scale != 1.0:  # played back faster or slower; at 1 the recorded times stay bit for bit
+        tracks = [replace(t, times=t.times / config.speed_scale) for t in tracks]
     bounds = arena.inner_bounds()
     x0, x1, y0, y1 = bounds
     min_samples = max(2, int(config.segment_min_duration / 0.4) + 1)

@@ -24,6 +24,7 @@ from .rounding import POSITION_DECIMALS, THETA_DECIMALS, round_fixed
 
 __all__ = [
     "STREAM_CONES",
+    "STREAM_FAMILY",
     "STREAM_INITIAL_ALIGNMENT",
     "STREAM_ODOMETRY",
     "STREAM_PEDESTRIANS",
@@ -42,6 +43,8 @@ STREAM_PEDESTRIANS = 2
 STREAM_ODOMETRY = 3
 STREAM_SENSOR = 4
 STREAM_INITIAL_ALIGNMENT = 5
+STREAM_FAMILY = 6
+"""The parameters a scenario family draws per seed (``families.py``), one stream per parameter name."""
 
 
 def stream(seed: int, kind: int, index: int = 0) -> np.random.Generator:
