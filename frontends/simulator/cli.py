@@ -81,3 +81,167 @@ def run(args: argparse.Namespace) -> int:
     )
     print(result.summary())
     return 0
+
+
+# ---------------------------------------------------------------------------------------------- benchmark
+
+QUICK = {"families": ["mobile", "static/sigma_t=1"], "seeds": 2, "duration": 20.0}
+"""``--quick``: a tiny matrix (2 families x 2 seeds x 20 s) to check that everything runs, in a few minutes."""
+
+
+def _names(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError("expected a comma-separated list, got nothing")
+    return list(dict.fromkeys(names))
+
+
+def register_benchmark(subparsers) -> None:
+    """Add the ``benchmark`` command to the ``motlee-graph`` parser."""
+    from motlee_graph.alignment import METHODS
+    from motlee_graph.cli.common import add_config, add_json, add_output_dir, positive_int
+    from motlee_graph.experiments.benchmark import DEFAULT_METHODS
+
+    from .benchmark import DEFAULT_DURATION, DEFAULT_FAMILIES, DEFAULT_SEEDS
+    from .families import family_names
+
+    parser = add_command(
+        subparsers,
+        "benchmark",
+        help="run the scenario-family matrix (families x seeds x methods) and write per-family tables",
+        description=(
+            "Simulate every scenario family (docs/benchmark.md) for every seed (cached in DIR/logs by family, seed "
+            "and content), replay every method on every log in parallel, score each run, and write per-family "
+            "means of team MOTA, IDF1, ID switches, median alignment errors and NEES, and each method against "
+            "arun and groundtruth log by log (paired differences with 95 % intervals): DIR/benchmark.md, "
+            "DIR/benchmark.json, DIR/benchmark.png and the resolved settings DIR/benchmark.config.yaml; every "
+            "run's output is kept in DIR/runs. With --logs, the matrix runs on the logs of a folder instead "
+            "(one family per sub-folder)."
+        ),
+        examples=(
+            "motlee-graph benchmark --output-dir out/benchmark",
+            "motlee-graph benchmark --quick --output-dir out/quick",
+            "motlee-graph benchmark --families static,crowd --seeds 3 --methods graph,arun --output-dir out/b",
+            "motlee-graph benchmark --logs my_logs/ --output-dir out/mine",
+        ),
+    )
+    parser.add_argument(
+        "--families",
+        type=_names,
+        metavar="LIST",
+        help=f"comma-separated families ({', '.join(family_names())}), FAMILY/VARIANT for one variant, or family "
+        f"YAML files (default: {','.join(DEFAULT_FAMILIES)})",
+    )
+    parser.add_argument("--seeds", type=positive_int, metavar="N", help=f"seeds 0..N-1 (default {DEFAULT_SEEDS})")
+    parser.add_argument(
+        "--duration",
+        type=positive_float,
+        metavar="SECONDS",
+        help=f"length of every log [s] (default {DEFAULT_DURATION:g})",
+    )
+    parser.add_argument(
+        "--methods",
+        type=lambda text: _choices(text, METHODS),
+        metavar="LIST",
+        help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)}; any of {','.join(METHODS)})",
+    )
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help=f"a tiny matrix: {','.join(QUICK['families'])}, {QUICK['seeds']} seeds, {QUICK['duration']:g} s "
+        "(options given explicitly still apply)",
+    )
+    parser.add_argument(
+        "--logs", metavar="DIR", help="run on every *.mcap under DIR (family = sub-folder), no simulation"
+    )
+    add_config(parser, "every replay")
+    parser.add_argument(
+        "--jobs", type=positive_int, metavar="N", help="parallel processes (default: number of CPUs; 1 = serial)"
+    )
+    add_output_dir(parser, "where the logs, runs and tables go (default: out/benchmark)")
+    add_json(parser, "the result")
+    add_quiet(parser)
+    parser.set_defaults(func=run_benchmark_command)
+
+
+def _choices(text: str, known) -> list[str]:
+    names = _names(text)
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(known)}")
+    return names
+
+
+def run_benchmark_command(args: argparse.Namespace) -> int:
+    import json
+    import shutil
+    import sys
+    from pathlib import Path
+
+    from motlee_graph.experiments import RunFailed
+    from motlee_graph.experiments.benchmark import (
+        DEFAULT_METHODS,
+        clear_outputs,
+        logs_from_directory,
+        run_benchmark,
+        write_benchmark,
+    )
+
+    from .benchmark import (
+        CACHE_VERSION,
+        DEFAULT_DURATION,
+        DEFAULT_FAMILIES,
+        DEFAULT_SEEDS,
+        SimulationFailed,
+        draw_matrix,
+        generate_logs,
+    )
+
+    quick = QUICK if args.quick else {}
+    methods = args.methods or list(DEFAULT_METHODS)
+    out = Path(args.output_dir or "out/benchmark")
+    clear_outputs(out)
+    shutil.rmtree(out / "runs", ignore_errors=True)  # the runs of an earlier matrix, which this one replaces
+    if args.logs:
+        if args.families or args.seeds or args.duration or args.quick:
+            print(
+                "motlee-graph benchmark: --logs takes the logs as they are; drop --families/--seeds/--duration/--quick",
+                file=sys.stderr,
+            )
+            return 2
+        logs = logs_from_directory(args.logs)
+        settings = {"logs": str(args.logs)}
+    else:
+        families = args.families or quick.get("families") or list(DEFAULT_FAMILIES)
+        seeds = args.seeds or quick.get("seeds") or DEFAULT_SEEDS
+        duration = args.duration or quick.get("duration") or DEFAULT_DURATION
+        drawn = draw_matrix(families, range(seeds), duration)
+        try:
+            generated = generate_logs(drawn, out / "logs", jobs=args.jobs, progress=not args.quiet)
+        except SimulationFailed as error:
+            print(f"motlee-graph benchmark: {error}", file=sys.stderr)
+            return 1
+        logs = generated.logs
+        settings = {
+            "families": list(dict.fromkeys(d.label for d in drawn)),
+            "seeds": seeds,
+            "duration": duration,
+            "simulator": CACHE_VERSION,
+            "logs_simulated": generated.simulated,
+            "logs_reused": generated.reused,
+        }
+    try:
+        result = run_benchmark(
+            logs, methods, args.config, jobs=args.jobs, progress=not args.quiet, out_dir=out / "runs"
+        )
+    except RunFailed as error:
+        print(f"motlee-graph benchmark: {error}", file=sys.stderr)
+        return 1
+    files = write_benchmark(result, out, config=args.config, settings=settings)
+    notes = sys.stderr if args.json else sys.stdout
+    if args.json:
+        print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
+    else:
+        print(result.to_markdown(), end="")
+    print(f"tables -> {files.markdown}, {files.json}; plot -> {files.plot}; settings -> {files.config}", file=notes)
+    return 0

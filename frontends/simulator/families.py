@@ -258,10 +258,13 @@ def _assign(mapping: dict[str, Any], dotted: str, value: Any) -> None:
     node[last] = value
 
 
-def draw_scenario(family: Family | str | Path, seed: int, variant: str | None = None) -> DrawnScenario:
+def draw_scenario(
+    family: Family | str | Path, seed: int, variant: str | None = None, *, duration: float | None = None
+) -> DrawnScenario:
     """The scenario of ``family`` (a :class:`Family`, a built-in name or a file) for ``seed``, in ``variant``
     (required when the family has variants): every parameter drawn (module docstring), then the variant's
-    fixed keys, then validated as a :class:`~frontends.simulator.ScenarioConfig`.
+    fixed keys, then ``duration`` [s] (when given), then validated as a
+    :class:`~frontends.simulator.ScenarioConfig`.
 
     Raises:
         ConfigError: an unknown variant, a scaled key missing from the base, or an invalid drawn scenario (the
@@ -286,6 +289,8 @@ def draw_scenario(family: Family | str | Path, seed: int, variant: str | None = 
             _assign(mapping, key, float(_lookup(mapping, key, where)) * value**power)
     for key, value in (family.variants.get(variant) or {}).items():
         _assign(mapping, str(key), copy.deepcopy(value))
+    if duration is not None:
+        mapping["duration"] = float(duration)
     mapping["name"] = family.name if variant is None else f"{family.name}-{variant}"
     try:
         config = scenario_from_mapping(mapping)

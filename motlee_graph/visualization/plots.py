@@ -10,6 +10,8 @@ Every function takes result objects and a path, writes a PNG there and returns t
   a sequence of them, or a mapping name -> EvaluationResult): :func:`plot_window_mota` (team 10 s sliding
   MOTA), :func:`plot_alignment_errors` (heading and translation error over time),
   :func:`plot_alignment_histogram`, :func:`plot_nees` (NEES with the chi-square 95 % bounds);
+* families (:func:`plot_family_means`): per label (e.g. a scenario family of ``motlee-graph benchmark``) and
+  method, the mean of a few metrics over the runs, with every run's value;
 * paired comparisons (:class:`~motlee_graph.experiments.PairedDifference`): :func:`plot_paired_differences`
   (each log's difference against the reference method, with the mean and its 95 % interval).
 
@@ -46,6 +48,7 @@ __all__ = [
     "plot_alignment_errors",
     "plot_alignment_histogram",
     "plot_counts_vs_parameter",
+    "plot_family_means",
     "plot_mota_vs_parameter",
     "plot_mota_vs_sigma",
     "plot_nees",
@@ -76,12 +79,12 @@ _NEES_FLOOR = 1e-3
 # ---------------------------------------------------------------------------------------------- helpers
 
 
-def _figure(rows: int = 1, cols: int = 1, height: float | None = None):
+def _figure(rows: int = 1, cols: int = 1, height: float | None = None, width: float | None = None):
     require("matplotlib", "viz", "plotting")
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    figure = Figure(figsize=(_FIGSIZE[0], height or _FIGSIZE[1]), dpi=_DPI, layout="constrained")
+    figure = Figure(figsize=(width or _FIGSIZE[0], height or _FIGSIZE[1]), dpi=_DPI, layout="constrained")
     FigureCanvasAgg(figure)
     axes = figure.subplots(rows, cols, squeeze=False)
     return figure, axes
@@ -227,6 +230,44 @@ def plot_counts_vs_parameter(results, path, parameter: str = "sigma_t", title: s
     axes[0, 0].legend(fontsize=7)
     if title:
         figure.suptitle(title, fontsize=10)
+    return _save(figure, path)
+
+
+_FAMILY_METRICS = ("mota", "idf1", "translation_median", "heading_median_deg")
+
+
+def plot_family_means(
+    results, path, families: Sequence[str] | None = None, metrics: Sequence[str] = _FAMILY_METRICS, title=None
+) -> Path:
+    """One panel per metric (default team MOTA, IDF1, median translation and heading alignment errors): per
+    family (a run's label, e.g. a scenario family of ``motlee-graph benchmark``) a bar per method at the mean
+    over the family's runs, with every run's value as a dot. ``families`` sets their order (default: as they
+    first appear)."""
+    runs = _runs(results)
+    if not runs:
+        raise ValueError("nothing to plot: no runs")
+    families = list(families) if families is not None else list(dict.fromkeys(r.label for r in runs))
+    methods = list(dict.fromkeys(r.method for r in runs))
+    width = 0.8 / len(methods)
+    figure, axes = _figure(len(metrics), 1, height=1.9 * len(metrics) + 0.6, width=max(6.4, 0.9 * len(families)))
+    for ax, metric in zip(axes[:, 0], metrics, strict=True):
+        for index, method in enumerate(methods):
+            color = _color(method, index)
+            offset = (index - (len(methods) - 1) / 2) * width
+            for x, family in enumerate(families):
+                values = _finite(getattr(r.metrics, metric) for r in runs if r.label == family and r.method == method)
+                if not len(values):
+                    continue
+                ax.bar(
+                    x + offset, values.mean(), width=width, color=color, alpha=0.75, label=method if x == 0 else None
+                )
+                ax.plot(np.full(len(values), x + offset), values, ".", color="black", markersize=2.5)
+        ax.set_ylabel(METRIC_LABELS.get(metric, metric), fontsize=8)
+        ax.set_xticks(np.arange(len(families)))
+        ax.set_xticklabels(families if ax is axes[-1, 0] else [], fontsize=7, rotation=20, ha="right")
+        ax.grid(alpha=0.3, axis="y")
+    axes[0, 0].legend(fontsize=7, ncols=len(methods))
+    axes[0, 0].set_title(title or "means per family (bars) and every log (dots)", fontsize=10)
     return _save(figure, path)
 
 
