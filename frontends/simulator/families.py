@@ -186,14 +186,17 @@ def _parameter(name: str, spec: Any, where: str) -> Parameter:
 
 
 def load_family(family: str | Path, _seen: tuple[str, ...] = ()) -> Family:
-    """A family from a built-in name (:func:`family_names`) or a YAML file (see the module docstring)."""
+    """A family from a built-in name (:func:`family_names`) or a YAML file (see the module docstring).
+    ``_seen``: the files of the families that extend this one (a loop is an error)."""
     path = family_path(str(family)) if str(family) in family_names() else Path(family)
     if not path.exists():
         raise FileNotFoundError(
             f"scenario family {str(family)!r} is neither built in ({', '.join(family_names())}) nor a file"
         )
-    data = load_yaml(path)
     where = str(path)
+    if str(path.resolve()) in _seen:
+        raise ConfigError(f"{where}: config key 'extends': the family extends itself (through {len(_seen)} others)")
+    data = load_yaml(path)
     if not isinstance(data, Mapping):
         raise ConfigError(f"{where}: a family is a mapping, got {type(data).__name__}")
     unknown = sorted(set(data) - _FAMILY_KEYS)
@@ -213,10 +216,7 @@ def load_family(family: str | Path, _seen: tuple[str, ...] = ()) -> Family:
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{where}: config key 'parameters': expected a mapping name -> range")
     if "extends" in data:
-        parent_name = str(data["extends"])
-        if parent_name in (*_seen, name):
-            raise ConfigError(f"{where}: config key 'extends': family {parent_name!r} extends itself")
-        parent = load_family(parent_name, (*_seen, name))
+        parent = load_family(str(data["extends"]), (*_seen, str(path.resolve())))
         scenario = _merge(parent.scenario, overrides)
         parameters = {p.name: p for p in parent.parameters}
     else:
