@@ -10,6 +10,8 @@ experiments in a 10 x 10 m room) is simulated frame by frame:
   pedestrians keeping a minimum distance from each other;
 * ``sensors``: field of view, range, person-person occlusion, range-dependent noise, misses, false alarms;
 * ``world``: random streams, cones, initial-alignment belief; ``simulate``: the loop and the log writer.
+* ``families``: scenario families, presets whose settings are drawn per seed from ranges
+  (``families/*.yaml``); ``benchmark``: the logs of ``motlee-graph benchmark``, cached by content.
 
 Usage::
 

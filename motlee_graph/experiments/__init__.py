@@ -8,6 +8,9 @@
   (:func:`paired_differences`, :class:`PairedDifference`).
 * :mod:`.report`: :class:`ComparisonResult`, the runs and aggregates of one comparison, and its text,
   Markdown and JSON reports; :data:`METRIC_LABELS`, the column headings.
+* :mod:`.benchmark`: the matrix of ``motlee-graph benchmark`` on given logs (:func:`.benchmark.run_benchmark`,
+  per-family means and paired differences against ``arun`` and ``groundtruth``, :func:`.benchmark.write_benchmark`);
+  imported by name (``motlee_graph.experiments.benchmark``), not by this package.
 
 :data:`METRIC_LABELS` and :class:`ComparisonResult` are imported from :mod:`.report` when first used (PEP
 562): a worker process of the runner imports this package before it limits its threads, and :mod:`.report`
