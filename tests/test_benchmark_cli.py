@@ -133,3 +133,7 @@ def test_bad_inputs_are_named(tmp_path, capsys):
         BenchmarkLog("mobile", "a.mcap", 0, {"x": math.nan})
     assert main(["benchmark", "--families", "nope", "--output-dir", str(tmp_path), "--quiet"]) == 1
     assert "unknown scenario family 'nope'" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("tracker: {nope: 1}\n")
+    assert main(["benchmark", "--config", str(bad), "--output-dir", str(tmp_path / "b"), "--quiet"]) == 1
+    assert "nope" in capsys.readouterr().err and not (tmp_path / "b").exists()  # nothing simulated

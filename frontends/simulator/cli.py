@@ -97,7 +97,8 @@ def _names(text: str) -> list[str]:
 
 
 def register_benchmark(subparsers) -> None:
-    """Add the ``benchmark`` command to the ``motlee-graph`` parser."""
+    """Add the ``benchmark`` command to the ``motlee-graph`` parser (one flat list of its options, in the order
+    ``--help`` shows them, which is why it is long)."""
     from motlee_graph.alignment import METHODS
     from motlee_graph.cli.common import add_config, add_json, add_output_dir, positive_int
     from motlee_graph.experiments.benchmark import DEFAULT_METHODS
@@ -172,76 +173,71 @@ def _choices(text: str, known) -> list[str]:
     return names
 
 
+def _benchmark_logs(args: argparse.Namespace, out) -> tuple[tuple, dict]:
+    """The matrix's logs (given with ``--logs``, or simulated into ``out/logs``) and the settings that made them."""
+    from motlee_graph.experiments.benchmark import logs_from_directory
+
+    from .benchmark import CACHE_VERSION, DEFAULT_DURATION, DEFAULT_FAMILIES, DEFAULT_SEEDS, draw_matrix, generate_logs
+
+    if args.logs:
+        return logs_from_directory(args.logs), {"logs": str(args.logs)}
+    quick = QUICK if args.quick else {}
+    families = args.families or quick.get("families") or list(DEFAULT_FAMILIES)
+    seeds = args.seeds or quick.get("seeds") or DEFAULT_SEEDS
+    duration = args.duration or quick.get("duration") or DEFAULT_DURATION
+    drawn = draw_matrix(families, range(seeds), duration)
+    generated = generate_logs(drawn, out / "logs", jobs=args.jobs, progress=not args.quiet)
+    settings = {
+        "families": list(dict.fromkeys(d.label for d in drawn)),
+        "seeds": seeds,
+        "duration": duration,
+        "simulator": CACHE_VERSION,
+        "logs_simulated": generated.simulated,
+        "logs_reused": generated.reused,
+    }
+    return generated.logs, settings
+
+
 def run_benchmark_command(args: argparse.Namespace) -> int:
     import json
     import shutil
     import sys
     from pathlib import Path
 
+    from motlee_graph.config import load_config
     from motlee_graph.experiments import RunFailed
-    from motlee_graph.experiments.benchmark import (
-        DEFAULT_METHODS,
-        clear_outputs,
-        logs_from_directory,
-        run_benchmark,
-        write_benchmark,
-    )
+    from motlee_graph.experiments.benchmark import DEFAULT_METHODS, clear_outputs, run_benchmark, write_benchmark
 
-    from .benchmark import (
-        CACHE_VERSION,
-        DEFAULT_DURATION,
-        DEFAULT_FAMILIES,
-        DEFAULT_SEEDS,
-        SimulationFailed,
-        draw_matrix,
-        generate_logs,
-    )
+    from .benchmark import SimulationFailed
 
-    quick = QUICK if args.quick else {}
-    methods = args.methods or list(DEFAULT_METHODS)
+    if args.logs and (args.families or args.seeds or args.duration or args.quick):
+        print(
+            "motlee-graph benchmark: --logs takes the logs as they are; drop --families/--seeds/--duration/--quick",
+            file=sys.stderr,
+        )
+        return 2
+    load_config(args.config)  # a bad config fails here, before anything is simulated
     out = Path(args.output_dir or "out/benchmark")
     clear_outputs(out)
     shutil.rmtree(out / "runs", ignore_errors=True)  # the runs of an earlier matrix, which this one replaces
-    if args.logs:
-        if args.families or args.seeds or args.duration or args.quick:
-            print(
-                "motlee-graph benchmark: --logs takes the logs as they are; drop --families/--seeds/--duration/--quick",
-                file=sys.stderr,
-            )
-            return 2
-        logs = logs_from_directory(args.logs)
-        settings = {"logs": str(args.logs)}
-    else:
-        families = args.families or quick.get("families") or list(DEFAULT_FAMILIES)
-        seeds = args.seeds or quick.get("seeds") or DEFAULT_SEEDS
-        duration = args.duration or quick.get("duration") or DEFAULT_DURATION
-        drawn = draw_matrix(families, range(seeds), duration)
-        try:
-            generated = generate_logs(drawn, out / "logs", jobs=args.jobs, progress=not args.quiet)
-        except SimulationFailed as error:
-            print(f"motlee-graph benchmark: {error}", file=sys.stderr)
-            return 1
-        logs = generated.logs
-        settings = {
-            "families": list(dict.fromkeys(d.label for d in drawn)),
-            "seeds": seeds,
-            "duration": duration,
-            "simulator": CACHE_VERSION,
-            "logs_simulated": generated.simulated,
-            "logs_reused": generated.reused,
-        }
     try:
+        logs, settings = _benchmark_logs(args, out)
         result = run_benchmark(
-            logs, methods, args.config, jobs=args.jobs, progress=not args.quiet, out_dir=out / "runs"
+            logs,
+            args.methods or list(DEFAULT_METHODS),
+            args.config,
+            jobs=args.jobs,
+            progress=not args.quiet,
+            out_dir=out / "runs",
         )
-    except RunFailed as error:
+    except (SimulationFailed, RunFailed) as error:
         print(f"motlee-graph benchmark: {error}", file=sys.stderr)
         return 1
     files = write_benchmark(result, out, config=args.config, settings=settings)
-    notes = sys.stderr if args.json else sys.stdout
     if args.json:
         print(json.dumps(result.to_dict(), indent=2, allow_nan=False))
     else:
         print(result.to_markdown(), end="")
+    notes = sys.stderr if args.json else sys.stdout  # with --json, stdout stays one JSON document
     print(f"tables -> {files.markdown}, {files.json}; plot -> {files.plot}; settings -> {files.config}", file=notes)
     return 0
