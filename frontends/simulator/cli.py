@@ -99,8 +99,7 @@ def _names(text: str) -> list[str]:
 def register_benchmark(subparsers) -> None:
     """Add the ``benchmark`` command to the ``motlee-graph`` parser (one flat list of its options, in the order
     ``--help`` shows them, which is why it is long)."""
-    from motlee_graph.alignment import METHODS
-    from motlee_graph.cli.common import add_config, add_json, add_output_dir, positive_int
+    from motlee_graph.cli.common import add_config, add_json, add_methods, add_output_dir, positive_int
     from motlee_graph.experiments.benchmark import DEFAULT_METHODS
 
     from .benchmark import DEFAULT_DURATION, DEFAULT_FAMILIES, DEFAULT_SEEDS
@@ -140,12 +139,7 @@ def register_benchmark(subparsers) -> None:
         metavar="SECONDS",
         help=f"length of every log [s] (default {DEFAULT_DURATION:g})",
     )
-    parser.add_argument(
-        "--methods",
-        type=lambda text: _choices(text, METHODS),
-        metavar="LIST",
-        help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)}; any of {','.join(METHODS)})",
-    )
+    add_methods(parser, DEFAULT_METHODS)
     parser.add_argument(
         "--quick",
         action="store_true",
@@ -163,14 +157,6 @@ def register_benchmark(subparsers) -> None:
     add_json(parser, "the result")
     add_quiet(parser)
     parser.set_defaults(func=run_benchmark_command)
-
-
-def _choices(text: str, known) -> list[str]:
-    names = _names(text)
-    unknown = [n for n in names if n not in known]
-    if unknown:
-        raise argparse.ArgumentTypeError(f"unknown method(s) {', '.join(unknown)}; choose from {', '.join(known)}")
-    return names
 
 
 def _benchmark_logs(args: argparse.Namespace, out) -> tuple[tuple, dict]:

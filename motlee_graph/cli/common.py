@@ -45,6 +45,18 @@ def add_method(parser: argparse.ArgumentParser, *, groundtruth: bool = True) -> 
     )
 
 
+def add_methods(parser: argparse.ArgumentParser, default: Sequence[str]) -> None:
+    """``--methods A,B,...``: the methods a command runs; None when not given (the command then takes
+    ``default``, which only the help names, so that the flag is the same for every command)."""
+    parser.add_argument(
+        "--methods",
+        type=method_list,
+        default=None,
+        metavar="LIST",
+        help=f"comma-separated methods (default {','.join(default)}; any of {','.join(METHODS)})",
+    )
+
+
 def add_config(parser: argparse.ArgumentParser, what: str = "every run") -> None:
     parser.add_argument(
         "--config",
@@ -116,6 +128,22 @@ def non_negative_int(text: str) -> int:
 
 def positive_int(text: str) -> int:
     return _number(text, int, lambda v: v >= 1, "an integer >= 1")
+
+
+def name_list(text: str, known: Sequence[str], what: str) -> list[str]:
+    """A comma-separated list of names from ``known``, without repeats, in the order given."""
+    names = [m.strip() for m in text.split(",") if m.strip()]
+    unknown = [m for m in names if m not in known]
+    if unknown or not names:
+        raise argparse.ArgumentTypeError(
+            f"unknown {what}(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(known)}"
+        )
+    return list(dict.fromkeys(names))
+
+
+def method_list(text: str) -> list[str]:
+    """A comma-separated list of alignment methods (:data:`motlee_graph.alignment.METHODS`)."""
+    return name_list(text, METHODS, "method")
 
 
 def probability(text: str) -> float:

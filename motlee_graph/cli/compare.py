@@ -12,29 +12,23 @@ from pathlib import Path
 
 from ..alignment import METHODS
 from ..experiments import RunMetrics
-from .common import add_command, add_config, add_json, add_output_dir, add_quiet, positive_int
+from .common import (
+    add_command,
+    add_config,
+    add_json,
+    add_methods,
+    add_output_dir,
+    add_quiet,
+    name_list,
+    positive_int,
+)
 
 DEFAULT_METHODS = ("graph", "arun", "none", "groundtruth")
 DEFAULT_REFERENCE = "arun"
 
 
-def _choices(text: str, known, what: str) -> list[str]:
-    """A comma-separated list of names from ``known``, without repeats, in the order given."""
-    names = [m.strip() for m in text.split(",") if m.strip()]
-    unknown = [m for m in names if m not in known]
-    if unknown or not names:
-        raise argparse.ArgumentTypeError(
-            f"unknown {what}(s) {', '.join(unknown) or '(none given)'}; choose from {', '.join(known)}"
-        )
-    return list(dict.fromkeys(names))
-
-
-def _methods(text: str) -> list[str]:
-    return _choices(text, METHODS, "method")
-
-
 def _metrics(text: str) -> list[str]:
-    return _choices(text, [item.name for item in fields(RunMetrics)], "metric")
+    return name_list(text, [item.name for item in fields(RunMetrics)], "metric")
 
 
 def register(subparsers) -> None:
@@ -57,12 +51,7 @@ def register(subparsers) -> None:
         ),
     )
     parser.add_argument("logs", nargs="+", metavar="LOG", help="input logs with ground truth (LOG.mcap)")
-    parser.add_argument(
-        "--methods",
-        type=_methods,
-        default=list(DEFAULT_METHODS),
-        help=f"comma-separated methods (default {','.join(DEFAULT_METHODS)}; any of {','.join(METHODS)})",
-    )
+    add_methods(parser, DEFAULT_METHODS)
     parser.add_argument(
         "--reference",
         choices=METHODS,
@@ -91,6 +80,7 @@ def register(subparsers) -> None:
 def run(args: argparse.Namespace) -> int:
     from ..experiments import RunFailed, compare
 
+    args.methods = args.methods or list(DEFAULT_METHODS)
     reference = args.reference
     if reference is not None and reference not in args.methods:
         print(
