@@ -197,3 +197,19 @@ def test_generated_logs_are_cached_by_content(tmp_path):
     assert longer.simulated == 1 and longer.logs[0].log != first.logs[0].log
     assert not paths[0].exists() and paths[1].exists()
     assert not list(tmp_path.rglob("*.partial"))
+
+
+def test_a_family_of_your_own_names_its_files_relative_to_itself(tmp_path, monkeypatch):
+    (tmp_path / "room.yaml").write_text(
+        "robots: [{name: a, path: {kind: stationary, pose: [0.0, -4.0, 1.5708]}}, "
+        "{name: b, path: {kind: stationary, pose: [0.0, 4.0, -1.5708]}}]\npedestrians: {count: 2}\n"
+    )
+    (tmp_path / "mine.yaml").write_text(
+        "name: mine\nbase: room.yaml\nparameters: {sensor.false_alarm_rate: [0.2, 0.4]}\n"
+    )
+    (tmp_path / "child.yaml").write_text("name: child\nextends: mine.yaml\nvariants: {one: {pedestrians.count: 1}}\n")
+    monkeypatch.chdir(tmp_path.parent)  # not the family's folder
+    ((family, variant),) = select_families([str(tmp_path / "child.yaml")])
+    drawn = draw_scenario(family, 4, variant)
+    assert drawn.label == "child/one" and drawn.config.robot_names == ("a", "b")
+    assert drawn.config.pedestrians.count == 1 and 0.2 <= drawn.config.sensor.false_alarm_rate <= 0.4

@@ -4,8 +4,8 @@ A family (``families/<name>.yaml`` next to this module, or any YAML file of the 
 
     name: clutter
     description: one line for the tables
-    extends: mobile           # optional: start from another family (its base, scenario and parameters)
-    base: mobile              # or start from a preset (presets/<name>.yaml); one of extends / base
+    extends: mobile           # start from another family (its base, scenario and parameters, not its variants)
+    base: mobile              # or from a preset (presets/<name>.yaml) or a scenario file; one of extends / base
     scenario: {...}           # optional: merged key by key over the base's scenario (lists are replaced)
     parameters:               # each drawn once per seed, uniformly in [low, high]
       sensor.person.detection_probability: [0.7, 0.9]           # sets that scenario key
@@ -15,7 +15,8 @@ A family (``families/<name>.yaml`` next to this module, or any YAML file of the 
       sigma_t=0: {initial_alignment.error_t: 0.0}
       sigma_t=1: {initial_alignment.error_t: 1.0}
 
-A parameter with ``scales`` is a factor ``f``: each listed key's base value is multiplied by ``f ** power``
+A file named in ``extends`` or ``base`` is relative to the family file's folder. A parameter with ``scales`` is a
+factor ``f``: each listed key's base value is multiplied by ``f ** power``
 (power 2 for a variance, so that its standard deviation scales by ``f``). A family that ``extends`` another
 inherits its parameters; one of the same name replaces the inherited one.
 
@@ -45,7 +46,7 @@ import numpy as np
 
 from motlee_graph.config.loader import ConfigError, load_yaml, to_mapping
 
-from .config import ScenarioConfig, preset_path, scenario_from_mapping
+from .config import ScenarioConfig, preset_names, preset_path, scenario_from_mapping
 from .world import STREAM_FAMILY
 
 __all__ = [
@@ -185,6 +186,13 @@ def _parameter(name: str, spec: Any, where: str) -> Parameter:
         raise ConfigError(f"{where}: {error}") from None
 
 
+def _beside(path: Path, name: str, builtin: tuple[str, ...]) -> str:
+    """``name`` as given when it is built in or absolute, else relative to the folder of the file ``path``."""
+    if name in builtin or Path(name).is_absolute():
+        return name
+    return str(path.parent / name)
+
+
 def load_family(family: str | Path, _seen: tuple[str, ...] = ()) -> Family:
     """A family from a built-in name (:func:`family_names`) or a YAML file (see the module docstring).
     ``_seen``: the files of the families that extend this one (a loop is an error)."""
@@ -216,11 +224,12 @@ def load_family(family: str | Path, _seen: tuple[str, ...] = ()) -> Family:
     if not isinstance(raw, Mapping):
         raise ConfigError(f"{where}: config key 'parameters': expected a mapping name -> range")
     if "extends" in data:
-        parent = load_family(str(data["extends"]), (*_seen, str(path.resolve())))
+        parent = load_family(_beside(path, str(data["extends"]), family_names()), (*_seen, str(path.resolve())))
         scenario = _merge(parent.scenario, overrides)
         parameters = {p.name: p for p in parent.parameters}
     else:
-        scenario = _merge(load_yaml(preset_path(str(data["base"]))), overrides)
+        base = _beside(path, str(data["base"]), preset_names())
+        scenario = _merge(load_yaml(preset_path(base) if base in preset_names() else base), overrides)
         parameters = {}
     parameters.update({str(k): _parameter(str(k), v, where) for k, v in raw.items()})
     variants = data.get("variants") or {}
