@@ -49,6 +49,7 @@ __all__ = [
     "BenchmarkLog",
     "BenchmarkResult",
     "benchmark_files",
+    "clear_outputs",
     "logs_from_directory",
     "run_benchmark",
     "write_benchmark",
