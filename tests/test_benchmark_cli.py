@@ -137,3 +137,24 @@ def test_bad_inputs_are_named(tmp_path, capsys):
     bad.write_text("tracker: {nope: 1}\n")
     assert main(["benchmark", "--config", str(bad), "--output-dir", str(tmp_path / "b"), "--quiet"]) == 1
     assert "nope" in capsys.readouterr().err and not (tmp_path / "b").exists()  # nothing simulated
+    assert main(["benchmark", "--engine", "dask", "--output-dir", str(tmp_path / "c"), "--quiet"]) == 2
+    assert "--engine dask needs --scheduler" in capsys.readouterr().err and not (tmp_path / "c").exists()
+
+
+def test_the_benchmark_runs_through_the_engine_it_is_given(tiny, tmp_path, monkeypatch, capsys):
+    """--engine reaches the runner (the Dask engine itself is tested in test_sweep_engines.py)."""
+    from motlee_graph.cli import common
+    from motlee_graph.experiments import benchmark
+
+    seen = []
+    monkeypatch.setattr(common, "engine_from_args", lambda args: seen.append(args.engine) or None)
+    real_sweep = benchmark.sweep
+
+    def sweep(specs, **options):
+        seen.append(options.get("engine", "absent"))
+        return real_sweep(specs, **options)
+
+    monkeypatch.setattr(benchmark, "sweep", sweep)
+    logs = Path(tiny) / "logs"
+    code = main(["benchmark", "--logs", str(logs), "--methods", "none", "--output-dir", str(tmp_path / "e"), "--quiet"])
+    assert code == 0 and seen[0] == "local" and seen[1] is None

@@ -99,7 +99,7 @@ def _names(text: str) -> list[str]:
 def register_benchmark(subparsers) -> None:
     """Add the ``benchmark`` command to the ``motlee-graph`` parser (one flat list of its options, in the order
     ``--help`` shows them, which is why it is long)."""
-    from motlee_graph.cli.common import add_config, add_json, add_methods, add_output_dir, positive_int
+    from motlee_graph.cli.common import add_config, add_engine, add_json, add_methods, add_output_dir, positive_int
     from motlee_graph.experiments.benchmark import DEFAULT_METHODS
 
     from .benchmark import DEFAULT_DURATION, DEFAULT_FAMILIES, DEFAULT_SEEDS
@@ -153,6 +153,7 @@ def register_benchmark(subparsers) -> None:
     parser.add_argument(
         "--jobs", type=positive_int, metavar="N", help="parallel processes (default: number of CPUs; 1 = serial)"
     )
+    add_engine(parser)
     add_output_dir(parser, "where the logs, runs and tables go (default: out/benchmark)")
     add_json(parser, "the result")
     add_quiet(parser)
@@ -190,8 +191,9 @@ def run_benchmark_command(args: argparse.Namespace) -> int:
     import sys
     from pathlib import Path
 
+    from motlee_graph.cli.common import engine_from_args
     from motlee_graph.config import load_config
-    from motlee_graph.experiments import RunFailed
+    from motlee_graph.experiments import EngineError, RunFailed
     from motlee_graph.experiments.benchmark import DEFAULT_METHODS, clear_outputs, run_benchmark, write_benchmark
 
     from .benchmark import SimulationFailed
@@ -202,8 +204,15 @@ def run_benchmark_command(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
+    try:
+        engine = engine_from_args(args)
+    except ValueError as error:
+        print(f"motlee-graph benchmark: {error}", file=sys.stderr)
+        return 2
     load_config(args.config)  # a bad config fails here, before anything is simulated
     out = Path(args.output_dir or "out/benchmark")
+    if engine is not None and engine.remote:  # the workers see the logs and runs on a shared filesystem
+        out = out.absolute()
     clear_outputs(out)
     shutil.rmtree(out / "runs", ignore_errors=True)  # the runs of an earlier matrix, which this one replaces
     try:
@@ -215,8 +224,9 @@ def run_benchmark_command(args: argparse.Namespace) -> int:
             jobs=args.jobs,
             progress=not args.quiet,
             out_dir=out / "runs",
+            runner_options={"engine": engine},
         )
-    except (SimulationFailed, RunFailed) as error:
+    except (SimulationFailed, RunFailed, EngineError) as error:
         print(f"motlee-graph benchmark: {error}", file=sys.stderr)
         return 1
     files = write_benchmark(result, out, config=args.config, settings=settings)
