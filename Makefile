@@ -29,8 +29,9 @@ install: $(STAMP)
 demo: install
 	@$(BIN)/python examples/demo.py
 
+# Two test processes (pytest-xdist), each taking whole files: the suite keeps both cores busy.
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # Every method over the whole bundled logs against the reference digests (the suite checks their first 60 s).
 digests: install
