@@ -118,6 +118,21 @@ class FrameState:
         self.info_matrices[row] += matrix
         self.observed[row] = True
 
+    def add_rows(self, exchange, foreign: np.ndarray, rows: np.ndarray, mixed: np.ndarray, states: np.ndarray):
+        """Add what a neighbour's ``exchange`` (a TrackExchange) carries in its rows ``foreign`` to the local
+        ``rows``' KCF sums, all at once: the consensus term ``x_j^+ - x_i^+`` where ``mixed`` (``states`` the
+        local priors), the least staleness, and the information of the rows it observed. A local row appears at
+        most once per exchange, so each element gets the single addition it would row by row. Returns the
+        observed ``(rows, foreign)``."""
+        self.consensus[rows[mixed]] += exchange.states[foreign[mixed]] - states[rows[mixed]]
+        self.neighbor_staleness[rows] = np.minimum(self.neighbor_staleness[rows], exchange.staleness[foreign])
+        seen = exchange.observed[foreign]
+        foreign, rows = foreign[seen], rows[seen]
+        self.info_vectors[rows] += exchange.info_vectors[foreign]
+        self.info_matrices[rows] += exchange.info_matrices[foreign]
+        self.observed[rows] = True
+        return rows, foreign
+
     def own_measured(self, n: int) -> np.ndarray:
         """(n,) whether this robot measured each of ``n`` rows; rows past this frame's (tracks it started from
         its own detections) count as measured."""

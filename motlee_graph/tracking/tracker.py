@@ -238,19 +238,14 @@ class KCFTracker:
         self._frame_open = False
 
     def _take(self, exchange: TrackExchange, intake: Intake) -> None:
-        """Pair ``exchange``'s rows with local tracks and add what they carry to the frame's KCF sums.
-
-        One pass over the pairs, in order, does what changes the bank (adoptions, re-acquisitions); the sums of
-        the other rows are then added all at once. A local row is paired at most once per exchange, so every
-        element gets the same single addition as it would row by row.
-        """
+        """Pair ``exchange``'s rows with local tracks and add what they carry to the frame's KCF sums: one pass
+        over the pairs, in order, does what changes the bank (adoptions, re-acquisitions), then the sums of the
+        other rows are added at once (:meth:`FrameState.add_rows`)."""
         bank, frame = self.bank, self._frame
         sender_lost = exchange.staleness >= self.config.coast_frames
         slot = bank.bias_slot(exchange.sender) if exchange.bias_loadings is not None else None
         pairs = self.mapper.map(exchange, bank, intake.lost_before, frame.reinitialised, self.gate_scale)
-        foreign: list[int] = []
-        local: list[int] = []
-        mixed: list[bool] = []  # rows that take the consensus term
+        foreign, local, mixed = [], [], []  # mixed: the rows that take the consensus term
         for foreign_row, local_row in pairs:
             intake.take(exchange, foreign_row)
             lost = intake.lost_before
@@ -266,14 +261,7 @@ class KCFTracker:
             mixed.append(consensus)
         if not foreign:
             return
-        f, rows, mixed_rows = np.array(foreign), np.array(local), np.array(mixed)
-        frame.consensus[rows[mixed_rows]] += exchange.states[f[mixed_rows]] - bank.states[rows[mixed_rows]]
-        frame.neighbor_staleness[rows] = np.minimum(frame.neighbor_staleness[rows], exchange.staleness[f])
-        seen = exchange.observed[f]
-        f, rows = f[seen], rows[seen]
-        frame.info_vectors[rows] += exchange.info_vectors[f]
-        frame.info_matrices[rows] += exchange.info_matrices[f]
-        frame.observed[rows] = True
+        rows, f = frame.add_rows(exchange, np.array(foreign), np.array(local), np.array(mixed), bank.states)
         for local_row, foreign_row in zip(rows.tolist(), f.tolist(), strict=True):
             intake.co_observed.append((local_row, foreign_row, exchange))
             if slot is not None:

@@ -179,6 +179,8 @@ class ZenohTransport(Transport):
     """
 
     def __init__(self, scenario: Scenario, robot: str, settings: ZenohSettings | None = None, *, faults=None):
+        # one piece on purpose: the checks, the keys, the session and its subscribers are opened in this order,
+        # and a failure part-way must close what was opened (the try at the end)
         zenoh = require("zenoh", "zenoh", ZENOH_FEATURE)
 
         settings = settings or ZenohSettings()

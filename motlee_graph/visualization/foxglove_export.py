@@ -227,6 +227,11 @@ class FoxgloveExporter:
         }
         self._last_path: float | None = None
         self._last_static: float | None = None
+        self._write_metadata(method)
+
+    def _write_metadata(self, method: str | None) -> None:
+        """The file's ``motlee_graph`` metadata record: the scenario, the method and each robot's colour."""
+        robots = self.scenario.robots
         self._writer.write_metadata(
             "motlee_graph",
             {
