@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .alignment.base import Aligner
+from .alignment.team import TeamAlignment
 from .config import Config
 from .io.messages import Detections, FrameAlignment, Odometry, Pose, Scenario, Tracks
 from .mapping import LandmarkMap
@@ -100,6 +101,8 @@ class Robot:
         self._share_now = False
         self._last_output: dict[str, float] = {}
         self._provisional_from: set[str] = set()
+        self.team = TeamAlignment(name, config.alignment.graph.team)
+        """The neighbours' shared alignment estimates, fused into this robot's own (:mod:`.alignment.team`)."""
 
     # ------------------------------------------------------------------------------------------ phase 1
 
@@ -123,7 +126,8 @@ class Robot:
             odometry = self._odometry or Odometry(self.name, stamp, Pose(0.0, 0.0, 0.0), np.zeros((3, 3)))
         self._odometry = odometry
         pose = odometry.pose.to_gtsam()
-        estimates = {n: aligner.estimate(stamp) for n, aligner in self.aligners.items()}
+        direct = {n: aligner.estimate(stamp) for n, aligner in self.aligners.items()}
+        estimates = self._team_estimates(stamp, direct, restart=True)
         self.tracker.gate_scale = max([1.0, *(e.gate_scale for e in estimates.values())])
         self._provisional_from = {n for n, e in estimates.items() if e.provisional}
         self.tracker.begin_frame(stamp, pose, odometry.covariance, items)
@@ -144,8 +148,23 @@ class Robot:
             self._share_now = False
             self._last_share = stamp
             self._own_map_snapshot = self.landmark_map.entries(consume=True)
-            outgoing.append(MapShare(self.name, stamp, self._own_map_snapshot, odometry.pose, odometry.covariance))
+            shared = self.team.entries(stamp, direct) if self.team.config.enabled else ()
+            outgoing.append(
+                MapShare(self.name, stamp, self._own_map_snapshot, odometry.pose, odometry.covariance, shared)
+            )
         return outgoing
+
+    def _team_estimates(self, stamp: float, direct: dict, *, restart: bool) -> dict:
+        """The aligners' estimates fused with the team's (:mod:`.alignment.team`); with ``restart``, the pairs
+        whose estimate the team contradicts restart their aligner at the team's."""
+        estimates, restarts = self.team.refine(stamp, direct)
+        if restart:
+            for neighbor, route in restarts.items():
+                if self.aligners[neighbor].adopt(route.transform, route.covariance, stamp):
+                    logger.info(
+                        "%s->%s at %.3f: restarting at the team's estimate (%s)", self.name, neighbor, stamp, route.via
+                    )
+        return estimates
 
     def _stay_silent(self, stamp: float) -> list:
         """Phase 1 of a frame before the first odometry: nothing to sense in, nothing to send."""
@@ -190,6 +209,7 @@ class Robot:
             raise MessageRejected(f"bad values: {type(message).__name__} from {sender}: {problem}")
         if isinstance(message, Hello):
             self.tracker.mappings = {k: v for k, v in self.tracker.mappings.items() if k[0] != sender}
+            self.team.forget(sender)
             self._share_now = True
             return
         if isinstance(message, MapShare):
@@ -197,6 +217,7 @@ class Robot:
             if previous is not None and message.stamp < previous.stamp:
                 raise MessageRejected(f"stale map: from {sender} at {message.stamp}, already have {previous.stamp}")
             self._maps[sender] = message
+            self.team.observe(message)
             return
         if message.receiver != self.name:
             raise MessageRejected(f"wrong receiver: exchange from {sender} addressed to {message.receiver!r}")
@@ -233,11 +254,12 @@ class Robot:
         for neighbor, aligner in self.aligners.items():
             aligner.update(self._aligner_input(stamp, neighbor, own, by_neighbor[neighbor], maps.get(neighbor)))
         alignments = []
+        estimates = self._team_estimates(stamp, {n: a.estimate(stamp) for n, a in self.aligners.items()}, restart=False)
         for neighbor, aligner in self.aligners.items():
             last = self._last_output.get(neighbor)
             due = last is None or stamp - last >= self.config.alignment.output_period - _STAMP_TOLERANCE
             if aligner.take_updated() or due:
-                estimate = aligner.estimate(stamp)
+                estimate = estimates[neighbor]
                 covariance = estimate.covariance if estimate.covariance is not None else np.zeros((3, 3))
                 alignments.append(
                     FrameAlignment(self.name, neighbor, stamp, Pose.from_gtsam(estimate.transform), covariance)

@@ -114,3 +114,6 @@ class AlignmentEstimate:
     coupled: bool = True
     provisional: bool = False
     smoothed: bool = False
+    covariance_rate: np.ndarray | None = field(default=None, repr=False)
+    """For a smoothed estimate: how fast its covariance grows until the next one [per s] (shared with the
+    neighbours, :mod:`motlee_graph.alignment.team`)."""

@@ -32,6 +32,11 @@ class Aligner(ABC):
     def update(self, frame: AlignerInput) -> None:
         """Take one frame's evidence about T_i^j (called once per frame, after the KCF exchange)."""
 
+    def adopt(self, transform, covariance, stamp: float) -> bool:
+        """Restart from the team's estimate ``transform`` (gtsam.Pose2) with ``covariance`` at ``stamp``
+        (:mod:`.team`); returns whether this method can. By default it cannot."""
+        return False
+
     def take_updated(self) -> bool:
         """Whether the estimate changed since the last call (the node then writes an alignment message)."""
         updated, self._updated = self._updated, False

@@ -49,6 +49,8 @@ class GraphStatistics:
     relocalizations: int = 0
     restarts: int = 0
     """Smoother restarts from the last estimate after an update failed (ill-conditioned window)."""
+    team_restarts: int = 0
+    """Smoother restarts at the team's estimate (:mod:`.team`)."""
     gap_restarts: int = 0
     """Smoother restarts after a gap in the log longer than the lag."""
     dynamic_factors: int = 0
@@ -126,7 +128,19 @@ class GraphAligner(Aligner):
             coupled=trusted,
             provisional=self.trust.provisional(),
             smoothed=True,
+            covariance_rate=self.smoother.drift_rate(),
         )
+
+    def adopt(self, transform: gtsam.Pose2, covariance: np.ndarray, stamp: float) -> bool:
+        """Restart the smoother's window at its newest state from the team's estimate (:mod:`.team`): the
+        team's routes agree with one another and not with this pair's estimate."""
+        with self._timing():
+            if not self.smoother.started:
+                return False
+            self.smoother.adopt(transform, covariance)
+            self.stats.team_restarts += 1
+            self._updated = True
+            return True
 
     # ------------------------------------------------------------------------------------------ inputs
 

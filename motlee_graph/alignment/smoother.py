@@ -309,6 +309,10 @@ class AlignmentSmoother:
         self._state_stamp = t_k
         self.stats.states += 1
 
+    def adopt(self, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
+        """Restart at the newest state from an estimate made elsewhere (the team's, :mod:`.team`)."""
+        self.restart(self._k, self.state_time(self._k), transform, covariance)
+
     def restart(self, k: int, t_k: float, transform: gtsam.Pose2, covariance: np.ndarray) -> None:
         """A new smoother whose first state X_k has the prior N(transform, covariance); pending factors of
         earlier states are dropped (they were formed against the old estimate)."""

@@ -375,6 +375,31 @@ class TrustConfig:
 
 
 @dataclass(frozen=True)
+class TeamConfig:
+    """``alignment.graph.team``: the team's alignments estimated jointly from the estimates neighbours share
+    (the reverse of j's T_j^i, and T_k^j T_i^k through every third robot k), fused by covariance
+    intersection (:mod:`motlee_graph.alignment.team`)."""
+
+    enabled: bool = True
+    """Share this robot's smoothed estimates with its map shares and fuse the team's into its own."""
+    consistency_probability: float = 0.999
+    """Two estimates of one T_i^j agree when the squared Mahalanobis distance of their difference (3 dof,
+    under the sum of their covariances) is within chi2.ppf(p, 3)."""
+    min_agreeing: int = 2
+    """A trusted estimate that disagrees with this many agreeing routes is taken for wrong: the pair takes
+    their consensus and its smoother restarts there. An untrusted one is coupled through the team's
+    consensus only with this many routes."""
+    max_age: float = 3.0
+    """Use a neighbour's shared estimate for at most this long [s] after its stamp (shares come every
+    ``mapping.share_period``)."""
+
+    def __post_init__(self):
+        _probability(self.consistency_probability, "consistency_probability")
+        require(self.min_agreeing >= 1, "min_agreeing", "must be >= 1")
+        require(self.max_age > 0, "max_age", "must be > 0")
+
+
+@dataclass(frozen=True)
 class GraphConfig:
     """``alignment.graph``: our windowed GTSAM smoother over T_i^j(t) (:mod:`motlee_graph.alignment.graph`),
     one section per part of it."""
@@ -382,6 +407,7 @@ class GraphConfig:
     smoother: SmootherConfig = field(default_factory=SmootherConfig)
     correspondences: CorrespondenceConfig = field(default_factory=CorrespondenceConfig)
     trust: TrustConfig = field(default_factory=TrustConfig)
+    team: TeamConfig = field(default_factory=TeamConfig)
     feed_covariance: bool = True
     """Feed the marginal Sigma_i^j back into the tracker's tail-to-tail transforms (off: graph-nocov)."""
 

@@ -6,7 +6,8 @@ Robots talk to each other only through these:
   the sender's tracks, already transformed into the receiver's local frame (one batch per frame and
   receiver, so that its arrays are stacked per track).
 * :class:`MapShare` — the sender's local landmark map and its odometry, sent at the map-sharing rate, for
-  frame alignment.
+  frame alignment, with the sender's own estimates of its frame alignments (:class:`AlignmentEntry`), from
+  which receivers estimate the team's alignments jointly (:mod:`motlee_graph.alignment.team`).
 * :class:`Hello` — announces a (re)started robot, so that neighbours re-share their tracks and maps.
 
 Arrays are read-only. Frames: "receiver frame" is the receiver's local (odometry) frame; "sender frame" is
@@ -21,7 +22,7 @@ import numpy as np
 
 from ..io.messages import Pose, frozen_array
 
-__all__ = ["Hello", "LandmarkEntry", "MapShare", "TrackExchange"]
+__all__ = ["AlignmentEntry", "Hello", "LandmarkEntry", "MapShare", "TrackExchange"]
 
 
 def _frozen_rows(values, n: int, dtype, name: str) -> np.ndarray:
@@ -153,11 +154,34 @@ class LandmarkEntry:
 
 
 @dataclass(frozen=True)
+class AlignmentEntry:
+    """The sender k's own estimate of ``T_k^j`` (``transform``: maps points from k's local frame into
+    neighbour j's) at ``stamp`` [s], from its smoother alone: ``covariance`` Sigma_k^j (3x3, right
+    perturbation, x y theta) and ``rate``, the covariance it gains per second until its next estimate [per s].
+    ``trusted``: whether k relies on it (validated or uncontested)."""
+
+    neighbor: str
+    stamp: float
+    transform: Pose
+    covariance: np.ndarray = field(repr=False)
+    rate: np.ndarray = field(repr=False)
+    trusted: bool = True
+
+    def __post_init__(self):
+        where = f"alignment entry for {self.neighbor} at stamp {self.stamp}"
+        object.__setattr__(self, "covariance", frozen_array(self.covariance, (3, 3), f"{where}: covariance"))
+        object.__setattr__(self, "rate", frozen_array(self.rate, (3, 3), f"{where}: rate"))
+        object.__setattr__(self, "trusted", bool(self.trusted))
+
+
+@dataclass(frozen=True)
 class MapShare:
     """The sender's landmark map and odometry at ``stamp``, for frame alignment.
 
     ``odometry``/``odometry_covariance`` are the sender's ``T_local_body`` and its right-perturbation
     covariance Sigma; receivers use how Sigma grows to model how the frame alignment drifts.
+    ``alignments`` are the sender's own (smoothed) estimates of its alignments to its neighbours, one per
+    neighbour at most.
     """
 
     sender: str
@@ -165,9 +189,11 @@ class MapShare:
     landmarks: tuple[LandmarkEntry, ...]
     odometry: Pose
     odometry_covariance: np.ndarray = field(repr=False)
+    alignments: tuple[AlignmentEntry, ...] = ()
 
     def __post_init__(self):
         object.__setattr__(self, "landmarks", tuple(self.landmarks))
+        object.__setattr__(self, "alignments", tuple(self.alignments))
         where = f"MapShare from {self.sender} at stamp {self.stamp}: odometry_covariance"
         object.__setattr__(self, "odometry_covariance", frozen_array(self.odometry_covariance, (3, 3), where))
 

@@ -16,7 +16,9 @@ stay finite in float64):
   ``(0, MAX_VARIANCE]`` for track covariances (the receiver may invert them), ``[-tol, MAX_VARIANCE]`` for the
   others (an odometry covariance starts at zero); information matrices likewise in ``[-tol, MAX_INFORMATION]``;
 * information vectors ``|u| <= MAX_INFORMATION * MAX_COORDINATE``; bias loadings ``|L| <= sqrt(MAX_VARIANCE)``;
-* counts (hits, staleness, recency, observation counts): ``0 <= c <= MAX_COUNT`` (recency >= 1).
+* counts (hits, staleness, recency, observation counts): ``0 <= c <= MAX_COUNT`` (recency >= 1);
+* a MapShare's alignment entries: one per neighbour other than the sender, stamped no later than the share,
+  with a positive definite covariance and a positive semi-definite rate.
 
 Each check costs O(n) in the message's rows (batched 2x2, 3x3 or 4x4 eigenvalues).
 """
@@ -145,6 +147,22 @@ def _map_share(message: MapShare) -> None:
         raise _Bad("landmark observation_stamp: not finite, or after the map's own stamp")
 
 
+def _alignment_entries(message: MapShare) -> None:
+    entries = message.alignments
+    if not entries:
+        return
+    for index, entry in enumerate(entries):
+        if not isinstance(entry.neighbor, str) or not entry.neighbor or entry.neighbor == message.sender:
+            raise _Bad(f"alignments[{index}]: neighbour {entry.neighbor!r} is empty or the sender itself")
+        if not np.isfinite(entry.stamp) or entry.stamp > message.stamp + 1e-3:
+            raise _Bad(f"alignments[{index}] stamp: not finite, or after the map's own stamp")
+        _pose(entry.transform, f"alignments[{index}] transform")
+    if len({e.neighbor for e in entries}) != len(entries):
+        raise _Bad("alignments: two entries for one neighbour")
+    _matrices(np.array([e.covariance for e in entries]), "alignment covariances", upper=MAX_VARIANCE, definite=True)
+    _matrices(np.array([e.rate for e in entries]), "alignment covariance rates", upper=MAX_VARIANCE, definite=False)
+
+
 def message_problem(message) -> str | None:
     """The first value of ``message`` (a TrackExchange, MapShare or Hello) that no honest robot sends, as
     ``"field: what is wrong"``; None when every value is usable. Never raises for a message of these types."""
@@ -153,6 +171,7 @@ def message_problem(message) -> str | None:
             _track_exchange(message)
         elif isinstance(message, MapShare):
             _map_share(message)
+            _alignment_entries(message)
         elif isinstance(message, Hello):
             _stamp(message.stamp, "stamp")
         else:

@@ -1,16 +1,16 @@
-"""The wire format: robot-to-robot messages (:mod:`motlee_graph.transport.messages`) as compact bytes, version 2.
+"""The wire format: robot-to-robot messages (:mod:`motlee_graph.transport.messages`) as compact bytes, version 3.
 
 ``encode_message(msg) -> bytes`` and ``decode_message(data) -> msg`` for :class:`TrackExchange`,
-:class:`MapShare` (with its :class:`LandmarkEntry` rows) and :class:`Hello`. Floats travel as IEEE-754
-float64, so every number round-trips bit-exactly: a team that talks over the network computes exactly what
-the in-process replay computes.
+:class:`MapShare` (with its :class:`LandmarkEntry` rows and :class:`AlignmentEntry` estimates) and
+:class:`Hello`. Floats travel as IEEE-754 float64, so every number round-trips bit-exactly: a team that talks
+over the network computes exactly what the in-process replay computes.
 
 Layout (all integers and floats little-endian)
 ----------------------------------------------
 Header, 8 bytes::
 
     magic   2 bytes  b"MG"
-    version u8       WIRE_VERSION (2; version 1 is still read)
+    version u8       WIRE_VERSION (3; versions 1 and 2 are still read)
     type    u8       1 TrackExchange, 2 MapShare, 3 Hello
     length  u32      number of body bytes that follow (the payload is exactly 8 + length bytes)
 
@@ -50,8 +50,11 @@ MapShare body::
     varint observation_count[n]
     for the k rows with an observation: f64 observations[k*2], f64 observation_covariances[k*3 | k*4]
     for the j rows with an observation stamp: f64 observation_stamps[j]
+    with flag 8: u8 a, then a alignment entries, each: str neighbor, u8 trusted (0 or 1),
+    f64 [stamp, x, y, theta], f64 covariance[9], f64 rate[9] (both in full, row by row)
 
-    flags: 1 odometry_covariance in full, 2 covariances in full, 4 observation_covariances in full
+    flags: 1 odometry_covariance in full, 2 covariances in full, 4 observation_covariances in full,
+           8 alignment entries follow (version 3 only)
 
 Hello body::
 
@@ -64,7 +67,8 @@ non-finite numbers (only the measurements of unobserved rows may be NaN, and onl
 
 Versioning: a decoder accepts only the versions it knows (:data:`SUPPORTED_VERSIONS`); a change of layout
 bumps :data:`WIRE_VERSION` and keeps decoding the older versions. Version 2 added flag 64 (the bias
-loadings of a TrackExchange); a version 1 message is a version 2 message without it.
+loadings of a TrackExchange); a version 1 message is a version 2 message without it. Version 3 added
+MapShare flag 8 (the sender's alignment estimates); a version 2 MapShare is one without them.
 """
 
 from __future__ import annotations
@@ -74,7 +78,7 @@ import struct
 import numpy as np
 
 from ..io.messages import Pose
-from .messages import Hello, LandmarkEntry, MapShare, TrackExchange
+from .messages import AlignmentEntry, Hello, LandmarkEntry, MapShare, TrackExchange
 
 __all__ = [
     "HEADER_SIZE",
@@ -90,8 +94,8 @@ __all__ = [
 ]
 
 MAGIC = b"MG"
-WIRE_VERSION = 2
-SUPPORTED_VERSIONS = frozenset({1, 2})
+WIRE_VERSION = 3
+SUPPORTED_VERSIONS = frozenset({1, 2, 3})
 TYPE_TRACK_EXCHANGE = 1
 TYPE_MAP_SHARE = 2
 TYPE_HELLO = 3
@@ -110,12 +114,16 @@ _TX_ODOMETRY = 16
 _TX_COUPLED = 32
 _TX_BIAS = 64
 _TX_FLAGS_V1 = _TX_COV_FULL | _TX_INFO_FULL | _TX_MCOV_FULL | _TX_ALL_ROWS | _TX_ODOMETRY | _TX_COUPLED
-_TX_FLAGS = {1: _TX_FLAGS_V1, 2: _TX_FLAGS_V1 | _TX_BIAS}
+_TX_FLAGS = {1: _TX_FLAGS_V1, 2: _TX_FLAGS_V1 | _TX_BIAS, 3: _TX_FLAGS_V1 | _TX_BIAS}
 # MapShare flags
 _MS_ODOM_FULL = 1
 _MS_COV_FULL = 2
 _MS_OBS_FULL = 4
-_MS_FLAGS = _MS_ODOM_FULL | _MS_COV_FULL | _MS_OBS_FULL
+_MS_ALIGNMENTS = 8
+_MS_FLAGS_V1 = _MS_ODOM_FULL | _MS_COV_FULL | _MS_OBS_FULL
+_MS_FLAGS = {1: _MS_FLAGS_V1, 2: _MS_FLAGS_V1, 3: _MS_FLAGS_V1 | _MS_ALIGNMENTS}
+MAX_ALIGNMENTS = 255
+"""Most alignment entries in a MapShare (one per neighbour of the sender)."""
 
 _MAX_STR = 255
 MAX_IDS = 10_000
@@ -299,7 +307,17 @@ def _encode_map_share(message: MapShare, w: _Writer) -> None:
     odom_full = not _symmetric(odom)
     cov_full = not _symmetric(covariances)
     obs_full = not _symmetric(obs_covariances)
-    w.u8((_MS_ODOM_FULL if odom_full else 0) | (_MS_COV_FULL if cov_full else 0) | (_MS_OBS_FULL if obs_full else 0))
+    alignments = message.alignments
+    if len(alignments) > MAX_ALIGNMENTS:
+        raise WireFormatError(
+            f"MapShare from {message.sender}: {len(alignments)} alignment entries, more than {MAX_ALIGNMENTS}"
+        )
+    w.u8(
+        (_MS_ODOM_FULL if odom_full else 0)
+        | (_MS_COV_FULL if cov_full else 0)
+        | (_MS_OBS_FULL if obs_full else 0)
+        | (_MS_ALIGNMENTS if alignments else 0)
+    )
     w.f64(_pack_matrices(odom, odom_full))
     w.u32(n)
     ids = [e.id for e in entries]
@@ -317,6 +335,14 @@ def _encode_map_share(message: MapShare, w: _Writer) -> None:
     w.f64(observations)
     w.f64(_pack_matrices(obs_covariances, obs_full))
     w.f64([e.observation_stamp for e in entries if e.observation_stamp is not None])
+    if alignments:
+        w.u8(len(alignments))
+        for a in alignments:
+            w.string(a.neighbor, "alignment neighbor")
+            w.u8(1 if a.trusted else 0)
+            w.f64([a.stamp, a.transform.x, a.transform.y, a.transform.theta])
+            w.f64(np.asarray(a.covariance).reshape(9))
+            w.f64(np.asarray(a.rate).reshape(9))
 
 
 def encode_message(message) -> bytes:
@@ -532,7 +558,7 @@ def _decode_track_exchange(r: _Reader) -> TrackExchange:
 def _decode_map_share(r: _Reader) -> MapShare:
     sender = r.string("sender")
     head = r.f64(4, "stamp and odometry")
-    flags = r.flags(_MS_FLAGS)
+    flags = r.flags(_MS_FLAGS.get(r.version, _MS_FLAGS_V1))
     odometry_covariance = r.matrices(1, 3, bool(flags & _MS_ODOM_FULL), "odometry_covariance")[0]
     n = r.u32("landmark count")
     # every landmark takes at least 2 (id) + 8 * (2 + 3 + 1) + 2 (varints) bytes
@@ -550,6 +576,7 @@ def _decode_map_share(r: _Reader) -> MapShare:
     observations = r.f64(k * 2, "observations").reshape(k, 2)
     obs_covariances = r.matrices(k, 2, bool(flags & _MS_OBS_FULL), "observation_covariances")
     stamps = r.f64(int(has_stamp.sum()), "observation_stamps")
+    alignments = _decode_alignments(r) if flags & _MS_ALIGNMENTS else ()
     r.finish()
     entries = []
     next_obs = iter(range(k))
@@ -570,7 +597,25 @@ def _decode_map_share(r: _Reader) -> MapShare:
             )
         )
     odometry = Pose(float(head[1]), float(head[2]), float(head[3]))
-    return MapShare(sender, float(head[0]), tuple(entries), odometry, odometry_covariance)
+    return MapShare(sender, float(head[0]), tuple(entries), odometry, odometry_covariance, alignments)
+
+
+def _decode_alignments(r: _Reader) -> tuple[AlignmentEntry, ...]:
+    count = r.u8("alignment count")
+    out = []
+    for index in range(count):
+        neighbor = r.string(f"alignment[{index}] neighbor")
+        trusted = r.u8(f"alignment[{index}] trusted")
+        if trusted > 1:
+            raise r.error(f"alignment[{index}] trusted must be 0 or 1, got {trusted}")
+        head = r.f64(4, f"alignment[{index}] stamp and transform")
+        covariance = r.f64(9, f"alignment[{index}] covariance").reshape(3, 3)
+        rate = r.f64(9, f"alignment[{index}] rate").reshape(3, 3)
+        transform = Pose(float(head[1]), float(head[2]), float(head[3]))
+        out.append(AlignmentEntry(neighbor, float(head[0]), transform, covariance, rate, bool(trusted)))
+    if len({a.neighbor for a in out}) != len(out):
+        raise r.error("duplicate alignment neighbours")
+    return tuple(out)
 
 
 def _decode_hello(r: _Reader) -> Hello:

@@ -91,6 +91,11 @@ alignment:
       register_before_validation: true
       couple_before_validation: true
       provisional_before_check: true
+    team:
+      enabled: true
+      consistency_probability: 0.999
+      min_agreeing: 2
+      max_age: 3.0
     feed_covariance: true
   output_period: 1.0
 node:
