@@ -148,7 +148,7 @@ class Robot:
             self._share_now = False
             self._last_share = stamp
             self._own_map_snapshot = self.landmark_map.entries(consume=True)
-            shared = self.team.entries(stamp, direct) if self.team.config.enabled else ()
+            shared = self.team.entries(stamp, estimates) if self.team.config.enabled else ()
             outgoing.append(
                 MapShare(self.name, stamp, self._own_map_snapshot, odometry.pose, odometry.covariance, shared)
             )

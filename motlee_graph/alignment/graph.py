@@ -133,9 +133,11 @@ class GraphAligner(Aligner):
 
     def adopt(self, transform: gtsam.Pose2, covariance: np.ndarray, stamp: float) -> bool:
         """Restart the smoother's window at its newest state from the team's estimate (:mod:`.team`): the
-        team's routes agree with one another and not with this pair's estimate."""
+        team's routes agree with one another and not with this pair's estimate. Refused (False) where this
+        pair's association-free evidence (concurrent detections, landmark maps) supports its own estimate
+        better: the routes' errors can share a cause (one robot's data feeds all its pairs)."""
         with self._timing():
-            if not self.smoother.started:
+            if not self.smoother.started or not self.trust.permits(transform):
                 return False
             self.smoother.adopt(transform, covariance)
             self.stats.team_restarts += 1

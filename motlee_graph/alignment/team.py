@@ -127,17 +127,26 @@ def covariance_intersection(a: Route, b: Route) -> Route:
 
 
 def _consensus(routes: list[Route], gate: float) -> tuple[Route, int]:
-    """The largest greedy cluster of agreeing routes (then the smallest covariance) fused, and its size."""
+    """The largest greedy cluster of agreeing routes (then the smallest covariance) fused, and its size. A
+    route already in a cluster seeds no other (it would gather much the same one), so when the routes agree
+    this costs one pass."""
     order = sorted(routes, key=lambda r: np.linalg.slogdet(r.covariance)[1])
     best: tuple[int, float, Route] | None = None
+    clustered: set[int] = set()
     for seed in range(len(order)):
-        fused, size = order[seed], 1
+        if seed in clustered:
+            continue
+        fused, members = order[seed], {seed}
         for index, route in enumerate(order):
             if index != seed and agree(fused, route, gate):
-                fused, size = covariance_intersection(fused, route), size + 1
-        score = (size, -np.linalg.slogdet(fused.covariance)[1])
+                fused = covariance_intersection(fused, route)
+                members.add(index)
+        clustered |= members
+        score = (len(members), -np.linalg.slogdet(fused.covariance)[1])
         if best is None or score > best[:2]:
             best = (*score, fused)
+        if 2 * len(members) > len(order):  # a majority: no other cluster can be larger
+            break
     return best[2], int(best[0])
 
 
@@ -198,16 +207,22 @@ class TeamAlignment:
         covariance = entry.covariance + entry.rate * (stamp - entry.stamp)
         return Route(entry.transform.to_gtsam(), covariance, sender)
 
-    def routes(self, neighbor: str, stamp: float, own: Mapping[str, AlignmentEstimate]) -> list[Route]:
+    def routes(
+        self, neighbor: str, stamp: float, own: Mapping[str, AlignmentEstimate], trusted: set[str] | None = None
+    ) -> list[Route]:
         """Every estimate of T_robot^neighbor the team offers: the reverse of the neighbour's, and the
-        compositions through each third robot k whose T_k^neighbor was shared and whose T_robot^k is trusted."""
+        compositions through each third robot k whose T_k^neighbor was shared and whose T_robot^k is trusted
+        (``trusted``: those k, if known). Each covariance is positive definite: shares are validated on
+        receipt, and a composition adds a positive semi-definite term to one."""
+        if trusted is None:
+            trusted = {k for k, estimate in own.items() if _trusted_direct(estimate)}
         out = []
         reverse = self._entry(neighbor, self.robot, stamp)
         if reverse is not None:
             transform, covariance = invert(reverse.transform, reverse.covariance)
             out.append(Route(transform, covariance, "reverse"))
         for k, estimate in own.items():
-            if k == neighbor or not _trusted_direct(estimate):
+            if k == neighbor or k not in trusted:
                 continue
             shared = self._entry(k, neighbor, stamp)
             if shared is not None:
@@ -224,12 +239,13 @@ class TeamAlignment:
         restarts: dict[str, Route] = {}
         if not self.config.enabled:
             return refined, restarts
-        for neighbor, estimate in own.items():
-            if not estimate.smoothed or not _usable(estimate.tracker_covariance):
-                continue
-            routes = [r for r in self.routes(neighbor, stamp, own) if _usable(r.covariance)]
+        usable = [k for k, estimate in own.items() if estimate.smoothed and _usable(estimate.tracker_covariance)]
+        trusted = {k for k in usable if own[k].coupled}
+        for neighbor in usable:
+            estimate = own[neighbor]
+            routes = self.routes(neighbor, stamp, own, trusted)
             direct = Route(estimate.transform, estimate.tracker_covariance, "direct")
-            decision = team_estimate(direct, _trusted_direct(estimate), routes, self.gate, self.config.min_agreeing)
+            decision = team_estimate(direct, neighbor in trusted, routes, self.gate, self.config.min_agreeing)
             if decision.route is None:
                 continue
             route = decision.route

@@ -125,6 +125,22 @@ class AlignmentTrust:
             agree = self._landmarks.agreement(self._smoother.transform, self.config.validation_map_distance)
             self._validated = agree >= self.config.validation_map_pairs
 
+    def permits(self, transform) -> bool:
+        """Whether the association-free evidence allows replacing the estimate by ``transform`` (an estimate
+        made elsewhere, :mod:`.team`): it explains at least as many pairs of the concurrent-detection window
+        (within ``relocalization_threshold``) and agrees with at least as many landmarks of the latest maps.
+        With no such evidence (the robots see nothing together), nothing contradicts it."""
+        current = self._smoother.transform
+        candidates = self.window.pairs()
+        threshold = self.config.relocalization_threshold
+        if candidates.support(transform, threshold) < candidates.support(current, threshold):
+            return False
+        if self._landmarks.maps is not None and self._landmarks.agreement(transform) < self._landmarks.agreement(
+            current
+        ):
+            return False
+        return True
+
     # ------------------------------------------------------------------------------------------ relocalisation
 
     def observe(self, stamp: float, own: np.ndarray, neighbor: np.ndarray) -> None:
