@@ -49,6 +49,8 @@ class GraphStatistics:
     relocalizations: int = 0
     restarts: int = 0
     """Smoother restarts from the last estimate after an update failed (ill-conditioned window)."""
+    lapses: int = 0
+    """Validations that lapsed as the estimate's uncertainty grew (:meth:`.trust.AlignmentTrust.is_validated`)."""
     team_restarts: int = 0
     """Smoother restarts at the team's estimate (:mod:`.team`)."""
     gap_restarts: int = 0

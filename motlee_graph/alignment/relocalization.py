@@ -230,6 +230,13 @@ class ConcurrentWindow:
             self._frames.popleft()
             self._expired += 1
 
+    def own_centre(self) -> np.ndarray:
+        """The mean of the first robot's detections in the window (its local frame) [m]; the origin without any."""
+        count = sum(len(a) for _, a, _ in self._frames)
+        if not count:
+            return np.zeros(2)
+        return sum(a.sum(axis=0) for _, a, _ in self._frames if len(a)) / count
+
     @property
     def newest_stamp(self) -> float:
         return self._frames[-1][0]

@@ -9,6 +9,9 @@ one smoother state. The state machine:
   neighbours within ``validation_map_distance``; or a relocalisation; or its translation uncertainty
   ``sqrt(max(Sigma_xx, Sigma_yy)) <= validation_sigma``. Only then are correspondences from the tracker's
   own associations used: made under a loose prior they can be wrong and would pull the estimate along.
+  Validation **lapses** when the estimate's uncertainty at the pair's recent co-visible detections grows past
+  ``validation_lapse_sigma`` (a while without correspondences): then neither the tracker's pairs nor
+  registered ones are used until association-free evidence validates it again.
 * **Checks** (every ``relocalization_check_periods``): when the estimate explains fewer than
   ``relocalization_min_support`` pairs and ``relocalization_ratio`` times its support is below the pairs
   possible, RANSAC (:func:`~.relocalization.ransac_concurrent`) searches for an alignment far better
@@ -34,6 +37,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..config import TrustConfig
+from ..geometry import pose_jacobians, rotation
 from .correspondences import LandmarkPairs
 from .relocalization import ConcurrentWindow, Hypothesis, concurrent_support, ransac_concurrent, refine_on_inliers
 from .smoother import AlignmentSmoother, pose_sigmas
@@ -71,6 +75,7 @@ class AlignmentTrust:
         self._last_check = -(10**9)
         self._last_search = -(10**9)
         self._prior_contradicted = False
+        self._lapsed = False  # a validation lapsed and has not been regained
 
     @property
     def validated(self) -> bool:
@@ -84,13 +89,33 @@ class AlignmentTrust:
 
     def is_validated(self) -> bool:
         """Whether the estimate is trusted enough for correspondences that come from the tracker's own
-        associations; once it is, it stays so. Without a waiting candidate, a translation uncertainty below
-        ``validation_sigma`` (or relocalisation off) validates it."""
+        associations. Without a waiting candidate, a translation uncertainty below ``validation_sigma`` (or
+        relocalisation off) validates it; it lapses when the uncertainty has grown past
+        ``validation_lapse_sigma`` at the recent co-visible detections (:meth:`_lapse`)."""
+        self._lapse()
         if not self._validated and self._candidate is None:
             covariance = self._smoother.covariance
             sigma = math.sqrt(max(covariance[0, 0], covariance[1, 1]))
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
+            self._lapsed = self._lapsed and not self._validated
         return self._validated
+
+    def _lapse(self) -> None:
+        """Validation lapses where the estimate could no longer tell nearby objects apart: the largest standard
+        deviation of ``J Sigma J^T`` (J = d(X p)/dX) at the mean of i's detections in the concurrent window (at
+        i's origin without any) is above ``validation_lapse_sigma``. It is regained like a first validation."""
+        limit = self.config.validation_lapse_sigma
+        if not self._validated or limit is None:
+            return
+        smoother = self._smoother
+        centre = self.window.own_centre()
+        jac = pose_jacobians(rotation(smoother.transform.theta()), centre[None])[0]
+        projected = jac @ smoother.covariance @ jac.T
+        if np.linalg.eigvalsh(projected)[-1] > limit**2:
+            self._validated = False
+            self._lapsed = True
+            self._stats.lapses += 1
+            logger.info("%s: validation lapsed (the estimate's uncertainty has grown)", smoother.name)
 
     def trusted(self) -> bool:
         """Whether the tracker may couple its tracks through the estimate."""
@@ -111,8 +136,10 @@ class AlignmentTrust:
 
     def may_register(self) -> bool:
         """Whether unassociated co-visible detections may be paired under the estimate: validated (or
-        ``register_before_validation``) and not contested by a waiting candidate."""
-        return (self.is_validated() or self.config.register_before_validation) and self._candidate is None
+        ``register_before_validation``, unless a validation lapsed) and not contested by a waiting candidate."""
+        validated = self.is_validated()
+        before = self.config.register_before_validation and not self._lapsed
+        return (validated or before) and self._candidate is None
 
     def _uncontested(self) -> bool:
         """Whether the tracker may already use the (unvalidated) prior: ``couple_before_validation`` is on,
@@ -124,6 +151,7 @@ class AlignmentTrust:
         if not self._validated:
             agree = self._landmarks.agreement(self._smoother.transform, self.config.validation_map_distance)
             self._validated = agree >= self.config.validation_map_pairs
+            self._lapsed = self._lapsed and not self._validated
 
     def permits(self, transform) -> bool:
         """Whether the association-free evidence allows replacing the estimate by ``transform`` (an estimate
@@ -177,6 +205,7 @@ class AlignmentTrust:
         current_support = candidates.support(self._smoother.transform, cfg.relocalization_threshold)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
+            self._lapsed = self._lapsed and not self._validated
         if self._beyond_improvement(current_support, possible):
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
@@ -207,6 +236,7 @@ class AlignmentTrust:
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = True
+        self._lapsed = self._lapsed and not self._validated
         self._stats.relocalizations += 1
 
     def _beyond_improvement(self, current_support: int, possible: int) -> bool:

@@ -343,6 +343,12 @@ class TrustConfig:
     """[m] Co-visible pairs from the tracker's associations are used once the estimate has been confirmed by
     association-free evidence or its translation uncertainty is below this (see
     :mod:`motlee_graph.alignment.trust`)."""
+    validation_lapse_sigma: float | None = 0.5
+    """[m] A validated estimate whose uncertainty has grown (no correspondences for a while) so that the
+    largest standard deviation of where it maps the pair's recent co-visible detections exceeds this is no
+    longer validated: pairs formed by association under it would be guesses (several objects fit), so neither
+    the tracker's pairs nor registered ones are used until association-free evidence validates it again.
+    None: validation never lapses."""
     register_before_validation: bool = True
     """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
     couple_before_validation: bool = True
@@ -369,6 +375,11 @@ class TrustConfig:
         require(self.relocalization_sigma_translation > 0, "relocalization_sigma_translation", "must be > 0")
         require(self.relocalization_sigma_heading_deg > 0, "relocalization_sigma_heading_deg", "must be > 0")
         require(self.validation_sigma > 0, "validation_sigma", "must be > 0")
+        require(
+            self.validation_lapse_sigma is None or self.validation_lapse_sigma > self.validation_sigma,
+            "validation_lapse_sigma",
+            "must be None or above validation_sigma",
+        )
         require(self.validation_min_support >= 1, "validation_min_support", "must be >= 1")
         require(self.validation_map_pairs >= 2, "validation_map_pairs", "must be >= 2")
         require(self.validation_map_distance > 0, "validation_map_distance", "must be > 0")

@@ -88,6 +88,7 @@ alignment:
       validation_map_pairs: 3
       validation_map_distance: 0.3
       validation_sigma: 0.25
+      validation_lapse_sigma: 0.5
       register_before_validation: true
       couple_before_validation: true
       provisional_before_check: true
