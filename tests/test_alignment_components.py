@@ -81,3 +81,46 @@ def test_the_maps_validate_an_estimate_they_agree_with_and_not_another():
         trust.validate_with_maps()
         assert trust.validated is expected
         assert trust.candidate is None
+
+
+def _validated_trust(config=TrustConfig()):
+    smoother = _smoother()
+    smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
+    landmarks = LandmarkPairs(CorrespondenceConfig(), smoother)
+    trust = AlignmentTrust(config, smoother, landmarks, GraphStatistics(), prior_known=True)
+    landmarks.update(1.0, _map(CONES, 1.0), _map(np.array([TRUTH.transformFrom(p) for p in CONES]), 1.0))
+    trust.validate_with_maps()
+    assert trust.validated
+    return smoother, trust
+
+
+def test_validation_lapses_as_the_uncertainty_grows_and_stops_registration_until_regained():
+    """Without correspondences for a while the estimate can no longer tell nearby objects apart: pairs made by
+    association under it (the tracker's, registered ones) would be guesses."""
+    smoother, trust = _validated_trust()
+    # the detections the robots share lie 6 m out: a heading sigma of 0.1 rad there is 0.6 m
+    trust.window.append(1.0, np.array([[6.0, 0.0]]), np.array([TRUTH.transformFrom(np.array([6.0, 0.0]))]))
+    smoother.covariance = np.diag([0.01, 0.01, 0.002])  # 0.1 m, 0.045 rad: 0.29 m at 6 m
+    assert trust.is_validated() and trust.may_register()
+    smoother.covariance = np.diag([0.01, 0.01, 0.01])  # 0.1 rad: 0.6 m at 6 m
+    assert not trust.is_validated() and not trust.may_register()
+    assert trust.validated is False
+    trust.validate_with_maps()  # association-free evidence regains it
+    assert trust.validated and trust.may_register()
+    never = _validated_trust(TrustConfig(validation_lapse_sigma=None))[1]
+    never._smoother.covariance = np.eye(3)
+    assert never.is_validated()
+
+
+def test_an_estimate_made_elsewhere_is_permitted_only_where_the_evidence_does_not_favour_our_own():
+    smoother, trust = _validated_trust()
+    wrong = TRUTH.compose(gtsam.Pose2(1.5, 0.0, 0.3))
+    assert not trust.permits(wrong)  # the maps agree with ours, not with it
+    assert trust.permits(TRUTH)
+    # nothing seen together: nothing contradicts an estimate from the team
+    smoother = _smoother(wrong)
+    smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
+    alone = AlignmentTrust(
+        TrustConfig(), smoother, LandmarkPairs(CorrespondenceConfig(), smoother), GraphStatistics(), prior_known=True
+    )
+    assert alone.permits(TRUTH)

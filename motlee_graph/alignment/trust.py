@@ -7,7 +7,8 @@ one smoother state. The state machine:
   ``validation_min_support`` pairs of the concurrent-detection window (mutual nearest neighbours within
   ``relocalization_threshold``); or ``validation_map_pairs`` landmarks of the two maps are mutual nearest
   neighbours within ``validation_map_distance``; or a relocalisation; or its translation uncertainty
-  ``sqrt(max(Sigma_xx, Sigma_yy)) <= validation_sigma``. Only then are correspondences from the tracker's
+  ``projected_sigma() <= validation_sigma`` (the largest standard deviation of where the estimate maps the
+  pair's recent co-visible detections). Only then are correspondences from the tracker's
   own associations used: made under a loose prior they can be wrong and would pull the estimate along.
   Validation **lapses** when the estimate's uncertainty at the pair's recent co-visible detections grows past
   ``validation_lapse_sigma`` (a while without correspondences): then neither the tracker's pairs nor
@@ -76,6 +77,7 @@ class AlignmentTrust:
         self._last_search = -(10**9)
         self._prior_contradicted = False
         self._lapsed = False  # a validation lapsed and has not been regained
+        self._validated_sigma = 0.0  # projected_sigma() when last validated
 
     @property
     def validated(self) -> bool:
@@ -89,33 +91,35 @@ class AlignmentTrust:
 
     def is_validated(self) -> bool:
         """Whether the estimate is trusted enough for correspondences that come from the tracker's own
-        associations. Without a waiting candidate, a translation uncertainty below ``validation_sigma`` (or
-        relocalisation off) validates it; it lapses when the uncertainty has grown past
-        ``validation_lapse_sigma`` at the recent co-visible detections (:meth:`_lapse`)."""
-        self._lapse()
+        associations. Without a waiting candidate, an uncertainty below ``validation_sigma`` (or relocalisation
+        off) validates it; it lapses when the uncertainty has grown past ``validation_lapse_sigma``. Both are
+        the largest standard deviation of where the estimate maps the pair's recent co-visible detections
+        (:meth:`projected_sigma`)."""
+        cfg = self.config
+        if self._validated and cfg.validation_lapse_sigma is not None:
+            if self.projected_sigma() > max(cfg.validation_lapse_sigma, self._validated_sigma):
+                self._validated = False
+                self._lapsed = True
+                self._stats.lapses += 1
+                logger.info("%s: validation lapsed (the estimate's uncertainty has grown)", self._smoother.name)
         if not self._validated and self._candidate is None:
-            covariance = self._smoother.covariance
-            sigma = math.sqrt(max(covariance[0, 0], covariance[1, 1]))
-            self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
-            self._lapsed = self._lapsed and not self._validated
+            self._validated = self.projected_sigma() <= cfg.validation_sigma or not cfg.relocalization
+            self._regained()
         return self._validated
 
-    def _lapse(self) -> None:
-        """Validation lapses where the estimate could no longer tell nearby objects apart: the largest standard
-        deviation of ``J Sigma J^T`` (J = d(X p)/dX) at the mean of i's detections in the concurrent window (at
-        i's origin without any) is above ``validation_lapse_sigma``. It is regained like a first validation."""
-        limit = self.config.validation_lapse_sigma
-        if not self._validated or limit is None:
-            return
+    def _regained(self) -> None:
+        """After a validation: a lapse is over, and the next one needs the uncertainty to grow beyond what the
+        evidence validated it at (else a check that validates it at 0.6 m would lapse it again at once)."""
+        if self._validated:
+            self._lapsed = False
+            self._validated_sigma = self.projected_sigma()
+
+    def projected_sigma(self) -> float:
+        """[m] The largest standard deviation of ``J Sigma J^T`` (J = d(X p)/dX) at p, the mean of i's detections
+        in the concurrent window (i's origin without any): how far off the estimate may place what both see."""
         smoother = self._smoother
-        centre = self.window.own_centre()
-        jac = pose_jacobians(rotation(smoother.transform.theta()), centre[None])[0]
-        projected = jac @ smoother.covariance @ jac.T
-        if np.linalg.eigvalsh(projected)[-1] > limit**2:
-            self._validated = False
-            self._lapsed = True
-            self._stats.lapses += 1
-            logger.info("%s: validation lapsed (the estimate's uncertainty has grown)", smoother.name)
+        jac = pose_jacobians(rotation(smoother.transform.theta()), self.window.own_centre()[None])[0]
+        return math.sqrt(max(np.linalg.eigvalsh(jac @ smoother.covariance @ jac.T)[-1], 0.0))
 
     def trusted(self) -> bool:
         """Whether the tracker may couple its tracks through the estimate."""
@@ -151,7 +155,7 @@ class AlignmentTrust:
         if not self._validated:
             agree = self._landmarks.agreement(self._smoother.transform, self.config.validation_map_distance)
             self._validated = agree >= self.config.validation_map_pairs
-            self._lapsed = self._lapsed and not self._validated
+            self._regained()
 
     def permits(self, transform) -> bool:
         """Whether the association-free evidence allows replacing the estimate by ``transform`` (an estimate
@@ -205,7 +209,7 @@ class AlignmentTrust:
         current_support = candidates.support(self._smoother.transform, cfg.relocalization_threshold)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
-            self._lapsed = self._lapsed and not self._validated
+            self._regained()
         if self._beyond_improvement(current_support, possible):
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             return False
@@ -236,7 +240,7 @@ class AlignmentTrust:
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = True
-        self._lapsed = self._lapsed and not self._validated
+        self._regained()
         self._stats.relocalizations += 1
 
     def _beyond_improvement(self, current_support: int, possible: int) -> bool:
