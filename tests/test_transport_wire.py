@@ -212,8 +212,8 @@ def test_short_payload_and_bad_magic():
 
 def test_wrong_version_is_rejected():
     payload = bytearray(encode_message(Hello("r1", 1.0)))
-    payload[2] = 3
-    with pytest.raises(WireFormatError, match="unsupported wire format version 3"):
+    payload[2] = 4
+    with pytest.raises(WireFormatError, match="unsupported wire format version 4"):
         decode_message(bytes(payload))
     payload[2] = 0
     with pytest.raises(WireFormatError, match="unsupported wire format version 0"):
