@@ -341,3 +341,30 @@ def test_with_the_graph_aligner_a_neighbours_object_is_shown_before_the_first_ch
             np.testing.assert_allclose(shown[k]["alpha.0"], b_bravo.transformTo(world), atol=0.05)
     assert all(shown[k].keys() == {"alpha.0"} for k in range(2, 16))
     assert team["bravo"].tracker.bank.ids == ["alpha.0"]
+
+
+def test_graph_robots_share_their_own_alignment_estimates_and_see_the_teams_routes():
+    """Map shares carry each robot's smoothed estimates (none for methods without a smoother); a receiver
+    derives from them the reverse and the third-robot routes of its own pairs."""
+    from motlee_graph.alignment.graph import GraphAligner
+
+    poses = {"alpha": Pose(0.0, 0.0, 0.0), "bravo": Pose(4.0, -2.0, 0.6), "charlie": Pose(-3.0, 1.0, -0.4)}
+    scenario = dataclasses.replace(THREE, initial_alignment=poses)
+    team = make_team(scenario, aligner=GraphAligner)
+    for k in range(31):  # the estimates are trusted (shared as such) once a relocalisation check has run
+        outgoing = sense_all(team, k, {})
+        shares = {s: [m for m in msgs if isinstance(m, MapShare)] for s, msgs in outgoing.items()}
+        deliver(team, outgoing)
+        for robot in team.values():
+            robot.finish_frame()
+    assert {e.neighbor for e in shares["alpha"][0].alignments} == {"bravo", "charlie"}
+    assert all(e.trusted for e in shares["alpha"][0].alignments)
+    stamp = 30 * DT
+    own = {n: a.estimate(stamp) for n, a in team["alpha"].aligners.items()}
+    routes = {r.via: r for r in team["alpha"].team.routes("bravo", stamp, own)}
+    assert set(routes) == {"reverse", "charlie"}
+    truth = scenario.initial_transform("alpha", "bravo")
+    for route in routes.values():
+        assert np.allclose(gtsam.Pose2.Logmap(route.transform.between(truth)), 0.0, atol=1e-9)
+    fixed = make_team(THREE)
+    assert all(m.alignments == () for msgs in sense_all(fixed, 0, {}).values() for m in msgs if isinstance(m, MapShare))
