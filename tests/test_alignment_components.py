@@ -83,11 +83,11 @@ def test_the_maps_validate_an_estimate_they_agree_with_and_not_another():
         assert trust.candidate is None
 
 
-def _validated_trust(config=TrustConfig()):
+def _validated_trust(config: TrustConfig | None = None):
     smoother = _smoother()
     smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
     landmarks = LandmarkPairs(CorrespondenceConfig(), smoother)
-    trust = AlignmentTrust(config, smoother, landmarks, GraphStatistics(), prior_known=True)
+    trust = AlignmentTrust(config or TrustConfig(), smoother, landmarks, GraphStatistics(), prior_known=True)
     landmarks.update(1.0, _map(CONES, 1.0), _map(np.array([TRUTH.transformFrom(p) for p in CONES]), 1.0))
     trust.validate_with_maps()
     assert trust.validated

@@ -10,7 +10,7 @@ import pytest
 
 from motlee_graph.io.messages import Pose
 from motlee_graph.transport import wire
-from motlee_graph.transport.messages import Hello, LandmarkEntry, MapShare, TrackExchange
+from motlee_graph.transport.messages import AlignmentEntry, Hello, LandmarkEntry, MapShare, TrackExchange
 from motlee_graph.transport.wire import WireFormatError, decode_message, encode_message
 
 HEADER = struct.Struct("<2sBBI")
@@ -52,7 +52,22 @@ def track_exchange(rng, n: int = 6, observed=None, sender: str = "r0", receiver:
     )
 
 
-def map_share(rng, n: int = 5) -> MapShare:
+def alignment_entries(rng, count: int) -> tuple[AlignmentEntry, ...]:
+    """``count`` alignment estimates of the sender r2, for neighbours r3, r4, ..."""
+    return tuple(
+        AlignmentEntry(
+            f"r{3 + i}",
+            1_700_000_000.0 + rng.random(),
+            Pose(*(rng.normal(size=3) * 3)),
+            spd(rng, 1, 3)[0],
+            spd(rng, 1, 3)[0] * 0.01,
+            trusted=bool(rng.random() < 0.5),
+        )
+        for i in range(count)
+    )
+
+
+def map_share(rng, n: int = 5, alignments: int = 0) -> MapShare:
     entries = []
     for i in range(n):
         observed = i % 2 == 0
@@ -69,7 +84,14 @@ def map_share(rng, n: int = 5) -> MapShare:
                 observation_stamp=1_700_000_000.5 if i % 4 == 0 else None,
             )
         )
-    return MapShare("r2", 1_700_000_001.25, tuple(entries), Pose(1.5, -2.25, 0.3), spd(rng, 1, 3)[0])
+    return MapShare(
+        "r2",
+        1_700_000_001.25,
+        tuple(entries),
+        Pose(1.5, -2.25, 0.3),
+        spd(rng, 1, 3)[0],
+        alignment_entries(rng, alignments),
+    )
 
 
 def assert_identical(a, b) -> None:
@@ -169,8 +191,9 @@ def test_extreme_integers_and_odd_ids_round_trip():
 def test_map_share_round_trip_is_exact():
     rng = np.random.default_rng(5)
     for n in (0, 1, 6):
-        message = map_share(rng, n)
-        assert_identical(message, decode_message(encode_message(message)))
+        for alignments in (0, 1, 3):
+            message = map_share(rng, n, alignments)
+            assert_identical(message, decode_message(encode_message(message)))
 
 
 def test_hello_round_trip_is_exact():

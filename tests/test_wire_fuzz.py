@@ -28,7 +28,7 @@ def messages(draw):
     if kind == "tracks":
         return track_exchange(rng, draw(st.integers(0, 12)))
     if kind == "map":
-        return map_share(rng, draw(st.integers(0, 8)))
+        return map_share(rng, draw(st.integers(0, 8)), draw(st.integers(0, 3)))
     return Hello(draw(st.text(min_size=1, max_size=20)), draw(st.floats(allow_nan=False, allow_infinity=False)))
 
 
@@ -37,8 +37,8 @@ def messages(draw):
 def test_random_bytes_never_raise_anything_but_wire_format_errors(payload):
     decodes_or_says_why(payload)
     decodes_or_says_why(b"MG\x02" + payload)  # past the magic and version
-    for kind in (1, 2, 3):
-        decodes_or_says_why(b"MG\x02" + bytes([kind]) + len(payload).to_bytes(4, "little") + payload)
+    for version, kind in ((2, 1), (2, 2), (2, 3), (3, 2)):
+        decodes_or_says_why(b"MG" + bytes([version, kind]) + len(payload).to_bytes(4, "little") + payload)
 
 
 @settings(max_examples=50, derandomize=True, deadline=None, suppress_health_check=[HealthCheck.too_slow])
