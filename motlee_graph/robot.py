@@ -254,11 +254,16 @@ class Robot:
         for neighbor, aligner in self.aligners.items():
             aligner.update(self._aligner_input(stamp, neighbor, own, by_neighbor[neighbor], maps.get(neighbor)))
         alignments = []
-        estimates = self._team_estimates(stamp, {n: a.estimate(stamp) for n, a in self.aligners.items()}, restart=False)
+        written = []
         for neighbor, aligner in self.aligners.items():
             last = self._last_output.get(neighbor)
             due = last is None or stamp - last >= self.config.alignment.output_period - _STAMP_TOLERANCE
             if aligner.take_updated() or due:
+                written.append(neighbor)
+        if written:  # about once a second per pair: the team's routes are worked out only then
+            direct = {n: a.estimate(stamp) for n, a in self.aligners.items()}
+            estimates, _ = self.team.refine(stamp, direct, pairs=written)
+            for neighbor in written:
                 estimate = estimates[neighbor]
                 covariance = estimate.covariance if estimate.covariance is not None else np.zeros((3, 3))
                 alignments.append(

@@ -202,3 +202,17 @@ def test_bad_alignment_entries_are_named(entry, words):
 def test_two_entries_for_one_neighbour_are_refused():
     entry = _entries()[0]
     assert "two entries" in message_problem(_share("r0", 10.0, (entry, entry)))
+
+
+def test_a_fused_estimate_is_propagated_between_changes_and_recomputed_after_one():
+    cov = np.diag([0.01, 0.01, 1e-4])
+    team = TeamAlignment("r0", TeamConfig())
+    team.observe(_share("r1", 10.0, (AlignmentEntry("r0", 10.0, Pose(0.02, 0.0, 0.0), cov, cov * 0.0),)))
+    own = {"r1": _estimate(0.0, sigma=0.2)}
+    first = team.refine(10.0, own)[0]["r1"]
+    later = team.refine(10.5, own)[0]["r1"]  # nothing changed: the same estimate, grown at the pair's rate
+    assert later.transform.equals(first.transform, 0.0)
+    np.testing.assert_allclose(later.tracker_covariance, first.tracker_covariance + np.eye(3) * 1e-4 * 0.5)
+    team.observe(_share("r1", 10.5, (AlignmentEntry("r0", 10.5, Pose(0.04, 0.0, 0.0), cov, cov * 0.0),)))
+    moved = team.refine(10.5, own)[0]["r1"]
+    assert moved.transform.x() > first.transform.x() + 0.01

@@ -37,7 +37,7 @@ of :data:`WEIGHTS` (the optimum is flat, and a grid costs one batched determinan
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -190,14 +190,18 @@ class TeamAlignment:
         self.gate = float(chi2.ppf(config.consistency_probability, 3))
         self.stats = TeamStatistics()
         self._shared: dict[str, dict[str, AlignmentEntry]] = {}
+        self._shares = 0  # bumped by every share received or forgotten (a cache key of refine)
+        self._cache: dict[str, tuple] = {}
 
     def observe(self, share: MapShare) -> None:
         """Keep the alignment entries of a neighbour's (validated) map share, replacing its earlier ones."""
         self._shared[share.sender] = {entry.neighbor: entry for entry in share.alignments}
+        self._shares += 1
 
     def forget(self, sender: str) -> None:
         """Drop what ``sender`` shared (it restarted, or was isolated)."""
         self._shared.pop(sender, None)
+        self._shares += 1
 
     def _entry(self, sender: str, neighbor: str, stamp: float) -> Route | None:
         """``sender``'s trusted estimate of T_sender^neighbor grown to ``stamp``, if fresh enough."""
@@ -232,20 +236,37 @@ class TeamAlignment:
                 out.append(Route(transform, covariance, k))
         return out
 
-    def refine(self, stamp: float, own: Mapping[str, AlignmentEstimate]) -> tuple[dict[str, AlignmentEstimate], dict]:
-        """Each pair's estimate at ``stamp`` after :func:`team_estimate`, and the restarts it asks for
-        (neighbour -> :class:`Route`). Estimates that are not a smoother's (``smoothed`` False) pass unchanged."""
+    def refine(
+        self, stamp: float, own: Mapping[str, AlignmentEstimate], pairs: Collection[str] | None = None
+    ) -> tuple[dict[str, AlignmentEstimate], dict]:
+        """Each pair's estimate at ``stamp`` after :func:`team_estimate` (only the neighbours in ``pairs``, if
+        given), and the restarts it asks for (neighbour -> :class:`Route`). Estimates that are not a
+        smoother's (``smoothed`` False) pass unchanged."""
         refined = dict(own)
         restarts: dict[str, Route] = {}
         if not self.config.enabled:
             return refined, restarts
         usable = [k for k, estimate in own.items() if estimate.smoothed and _usable(estimate.tracker_covariance)]
         trusted = {k for k in usable if own[k].coupled}
+        # the routes change only when an estimate or a share does (about once a second); in between, a fused
+        # estimate is propagated like the smoother's own, its covariance growing at the pair's drift rate
+        poses = tuple((k, own[k].transform.x(), own[k].transform.y(), own[k].transform.theta()) for k in usable)
+        key = (self._shares, poses, tuple(sorted(trusted)))
         for neighbor in usable:
+            if pairs is not None and neighbor not in pairs:
+                continue
             estimate = own[neighbor]
+            cached = self._cache.get(neighbor)
+            if cached is not None and cached[0] == key and estimate.covariance_rate is not None:
+                _, since, kept = cached
+                if kept is not None:
+                    grown = kept.covariance + estimate.covariance_rate * max(0.0, stamp - since)
+                    refined[neighbor] = replace(kept, stamp=stamp, covariance=grown, tracker_covariance=grown)
+                continue
             routes = self.routes(neighbor, stamp, own, trusted)
             direct = Route(estimate.transform, estimate.tracker_covariance, "direct")
             decision = team_estimate(direct, neighbor in trusted, routes, self.gate, self.config.min_agreeing)
+            self._cache[neighbor] = (key, stamp, None)
             if decision.route is None:
                 continue
             route = decision.route
@@ -257,6 +278,7 @@ class TeamAlignment:
                 tracker_covariance=route.covariance,
                 coupled=coupled,
             )
+            self._cache[neighbor] = (key, stamp, refined[neighbor])
             if decision.restart:
                 restarts[neighbor] = route
             if route.via.startswith("direct"):
