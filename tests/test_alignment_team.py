@@ -215,4 +215,4 @@ def test_a_fused_estimate_is_propagated_between_changes_and_recomputed_after_one
     np.testing.assert_allclose(later.tracker_covariance, first.tracker_covariance + np.eye(3) * 1e-4 * 0.5)
     team.observe(_share("r1", 10.5, (AlignmentEntry("r0", 10.5, Pose(0.04, 0.0, 0.0), cov, cov * 0.0),)))
     moved = team.refine(10.5, own)[0]["r1"]
-    assert moved.transform.x() > first.transform.x() + 0.01
+    assert moved.transform.x() < first.transform.x() - 0.01  # the reverse of the newer share
