@@ -32,10 +32,10 @@ The decision for one pair (:func:`team_estimate`), with ``agree(a, b)``: the squ
    with ``min_agreeing`` routes.
 
 Peers are untrusted: a shared entry is validated on receipt (finite, bounded, positive definite, stamped no
-later than its share) and used for ``max_age`` seconds at most. One sender alone cannot restart a pair (its
+later than its share) and used for ``max_age`` seconds at most. One sender alone cannot restart a trusted pair (its
 route is one of ``min_agreeing``), nor move a trusted estimate beyond the consistency gate (a route that
-disagrees is left out of the fusion), and a restart must not contradict the pair's own association-free
-evidence.
+disagrees is left out of the fusion), nor have the tracker couple through an untrusted one; and no restart
+may contradict the pair's own association-free evidence.
 
 Cost: O(n) routes per pair for a team of n robots, each a few 3x3 operations; the weight w is chosen on a grid
 of :data:`WEIGHTS` (the optimum is flat, and a grid costs one batched determinant).
