@@ -62,13 +62,44 @@ class TrackerConfig:
     merge_frames: int = 10
     """...for this many consecutive frames, without both being measured by this robot in one frame."""
     confirm_hits: int = 3
-    """A tentative track is confirmed after this many frames in which some robot observed it."""
+    """With ``confirmation`` "hits": a tentative track is confirmed after this many frames in which some
+    robot observed it."""
+    confirmation: Literal["score", "hits"] = "score"
+    """How a tentative (or re-acquired) track is confirmed. "score": by Wald's sequential test on its
+    log-likelihood-ratio track score (target against false alarm; :mod:`motlee_graph.tracking.scoring`),
+    ``L = ln(beta_NT / beta_FA) + sum_k ln(P_D N(z_k; H x_k^+, S_k) / beta_FA)``, ``+ ln(1 - P_D)`` per frame
+    nobody observed it, confirmed at ``L >= ln((1 - beta) / alpha)`` and dropped at ``L <= ln(beta / (1 -
+    alpha))`` (alpha ``score_false_confirm``, beta ``score_true_drop``); the clutter density beta_FA
+    [1/m^2], the new-target density beta_NT and the detection probability P_D are estimated online from the
+    robot's own association statistics. "hits": after ``confirm_hits`` observed frames."""
+    score_false_confirm: float = 1e-3
+    """alpha of the track score's sequential test: the probability of confirming a track of false alarms."""
+    score_true_drop: float = 0.01
+    """beta of the track score's sequential test: the probability of dropping a true track before it is
+    confirmed (a dropped re-acquisition goes back to being lost)."""
+    score_memory_frames: float = 300.0
+    """Memory [frames] of the online estimates of beta_FA, beta_NT and P_D (exponential forgetting)."""
+    reidentify_by: Literal["likelihood_ratio", "gate"] = "likelihood_ratio"
+    """When a detection may re-acquire a lost track. "likelihood_ratio": when its return is more likely than a
+    false alarm or a new target, ``P_D N(z; H x^+, S) > beta_FA + beta_NT`` (estimated as for "score"), and
+    inside the gate; "gate": whenever inside the gate."""
+    lost_velocity_time: float | None = 3.0
+    """theta [s]: a lost track keeps its velocity, which decays as an Ornstein-Uhlenbeck process of this
+    time constant with the stationary standard deviation ``initial_speed_sigma`` per axis
+    (:class:`motlee_graph.tracking.motion.DecayingVelocity`). None: the velocity is forgotten at loss and the
+    position is a random walk of intensity ``lost_diffusion``."""
+    reacquire_velocity: Literal["gap", "zero"] = "gap"
+    """The velocity a re-acquired lost track restarts with. "gap": observation-centric (OC-SORT), the mean
+    velocity over the gap ``(z - p_seen) / (t - t_seen)`` from its last observed position p_seen [m] at
+    t_seen [s], with covariance ``(R + P_seen) / tau^2 + sigma_a^2 tau / 3`` per axis (tau the gap [s], at
+    most ``initial_speed_sigma^2``); "zero": zero velocity with ``initial_speed_sigma``."""
     coast_frames: int = 10
     """A confirmed track that no robot observed for this many frames is *lost*: it is no longer reported,
     its velocity is forgotten and its position uncertainty grows as a random walk (``lost_diffusion``),
     but it keeps its id for re-identification until it is deleted."""
     lost_diffusion: float = 1.0
-    """Position random-walk intensity [m^2/s] of a lost track (a pedestrian's wandering)."""
+    """Position random-walk intensity [m^2/s] of a lost track (a pedestrian's wandering), when
+    ``lost_velocity_time`` is None."""
     kappa: int = 300
     """Delete a track once established when no robot has observed it for kappa frames (Casao et al.)."""
     tentative_kappa: int = 3
@@ -112,6 +143,12 @@ class TrackerConfig:
         require(self.merge_distance >= 0, "merge_distance", "must be >= 0")
         require(self.merge_frames >= 1, "merge_frames", "must be >= 1")
         require(self.confirm_hits >= 1, "confirm_hits", "must be >= 1")
+        _probability(self.score_false_confirm, "score_false_confirm")
+        _probability(self.score_true_drop, "score_true_drop")
+        require(self.score_memory_frames >= 1, "score_memory_frames", "must be >= 1")
+        require(
+            self.lost_velocity_time is None or self.lost_velocity_time > 0, "lost_velocity_time", "must be > 0 or null"
+        )
         require(self.coast_frames >= 1, "coast_frames", "must be >= 1")
         require(self.lost_diffusion > 0, "lost_diffusion", "must be > 0")
         require(

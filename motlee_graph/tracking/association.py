@@ -74,15 +74,22 @@ def mahalanobis_squared(
     return np.einsum("mni,mnij,mnj->mn", innovation, s_inv, innovation)
 
 
-def likelihood_costs(squared_distances: np.ndarray, innovation_covariances: np.ndarray, gate: float) -> np.ndarray:
+def likelihood_costs(
+    squared_distances: np.ndarray, innovation_covariances: np.ndarray, gate: float, bound: float | None = None
+) -> np.ndarray:
     """Assignment costs ``d^2 + ln det S`` for pairs inside the gate ``d^2 <= gate``, inf outside.
 
     ``d^2 + ln det S`` is twice the negative log-likelihood of a Gaussian innovation with covariance S, up to
     a constant; it is shifted so that the smallest cost is 0. ``squared_distances`` (M, N) and
-    ``innovation_covariances`` (M, N, 2, 2).
+    ``innovation_covariances`` (M, N, 2, 2). ``bound``: pairs with ``d^2 + ln det S > bound`` (before the
+    shift) are inadmissible too (a likelihood-ratio test, e.g. :meth:`.scoring.TrackScorer.reidentify_bound`).
     """
     log_det = np.log(np.linalg.det(innovation_covariances))
-    return np.where(squared_distances <= gate, squared_distances + log_det - log_det.min(), np.inf)
+    cost = squared_distances + log_det
+    inside = squared_distances <= gate
+    if bound is not None:
+        inside &= cost <= bound
+    return np.where(inside, cost - log_det.min(), np.inf)
 
 
 def gnn_assign(costs: np.ndarray, gate: float) -> list[tuple[int, int]]:
@@ -112,9 +119,11 @@ def assign_gated(
     gate: float,
     *,
     by_likelihood: bool = False,
+    bound: float | None = None,
 ) -> list[tuple[int, int]]:
     """GNN pairs (measurement, track) with ``d^2 <= gate``, minimising the total d^2, or with ``by_likelihood``
-    the total ``d^2 + ln det S`` (:func:`likelihood_costs`). Arguments as in :func:`mahalanobis_squared`.
+    the total ``d^2 + ln det S`` (:func:`likelihood_costs`, with its ``bound``). Arguments as in
+    :func:`mahalanobis_squared`.
 
     Up to :data:`DENSE_PAIRS` pairs it is one dense problem. Beyond, the pairs that can pass the gate come
     from a k-d tree (:func:`~motlee_graph.tracking.gating.candidate_pairs`) and each connected group of them is
@@ -122,20 +131,26 @@ def assign_gated(
     measurements and tracks while the groups stay small."""
     if len(measurements) * len(predicted_positions) > DENSE_PAIRS:
         return _assign_by_groups(
-            measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+            measurements,
+            measurement_covariances,
+            predicted_positions,
+            predicted_covariances,
+            gate,
+            by_likelihood,
+            bound,
         )
     return _assign_dense(
-        measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+        measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood, bound
     )
 
 
 def _assign_dense(
-    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood, bound=None
 ):
     costs = mahalanobis_squared(measurements, measurement_covariances, predicted_positions, predicted_covariances)
     if by_likelihood:
         innovation = measurement_covariances[:, None] + predicted_covariances[None]
-        costs = likelihood_costs(costs, innovation, gate)
+        costs = likelihood_costs(costs, innovation, gate, bound)
         gate = _ANY_FINITE
     return gnn_assign(costs, gate)
 
@@ -145,17 +160,18 @@ def assign_cascade(
     measurement_covariances: np.ndarray,
     predicted_positions: np.ndarray,
     predicted_covariances: np.ndarray,
-    stages: Sequence[tuple[np.ndarray, bool]],
+    stages: Sequence[tuple[np.ndarray, bool] | tuple[np.ndarray, bool, float | None]],
     gate: float,
 ) -> tuple[list[tuple[int, int, int]], list[int]]:
     """A matching cascade: :func:`assign_gated` per stage, on the measurements earlier stages left.
 
-    ``stages`` are ``(track rows, by_likelihood)`` in order; positions and covariances (N, 2) and (N, 2, 2) are
-    indexed by those rows. Returns ``(measurement, track, stage)`` triples and the measurements left unassigned.
+    ``stages`` are ``(track rows, by_likelihood)`` or ``(track rows, by_likelihood, bound)`` in order; positions
+    and covariances (N, 2) and (N, 2, 2) are indexed by those rows. Returns ``(measurement, track, stage)``
+    triples and the measurements left unassigned.
     """
     pairs: list[tuple[int, int, int]] = []
     unassigned = list(range(len(measurements)))
-    for stage, (candidates, by_likelihood) in enumerate(stages):
+    for stage, (candidates, by_likelihood, *rest) in enumerate(stages):
         if not unassigned or not len(candidates):
             continue
         rows = np.array(unassigned)
@@ -166,6 +182,7 @@ def assign_cascade(
             predicted_covariances[candidates],
             gate,
             by_likelihood=by_likelihood,
+            bound=rest[0] if rest else None,
         )
         pairs.extend((int(rows[m]), int(candidates[t]), stage) for m, t in found)
         taken = {int(rows[m]) for m, _ in found}
@@ -174,7 +191,7 @@ def assign_cascade(
 
 
 def _assign_by_groups(
-    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood
+    measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood, bound=None
 ):
     rows, cols = candidate_pairs(
         measurements, measurement_covariances, predicted_positions, predicted_covariances, gate
@@ -200,6 +217,7 @@ def _assign_by_groups(
             predicted_covariances[group_cols],
             gate,
             by_likelihood,
+            bound,
         )
         pairs.extend((int(group_rows[a]), int(group_cols[b])) for a, b in found)
     return sorted(pairs)

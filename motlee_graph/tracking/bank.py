@@ -10,6 +10,11 @@ Row t holds track t:
   ``established``: was confirmed at least once (then it is kept, lost, for re-identification);
 * ``backup_states``/``backup_covariances``/``has_backup``: a lost track's state before a tentative
   re-acquisition, restored if the re-acquisition is not confirmed;
+* ``seen_positions`` (n, 2), ``seen_covariances`` (n, 2, 2), ``seen_stamps`` [s]: the track's updated position and
+  its covariance the last time some robot observed it (the observation-centric re-update on return,
+  :mod:`.identity`); ``own_seen``: this robot measured it in its last frame;
+* ``scores``: the sequential log-likelihood ratio of the track (target against false alarm, :mod:`.scoring`)
+  since its last (re)acquisition;
 * ``bias_sensitivity`` (n, k, 4, 3): the consider part of the state's error, one slot per neighbour in
   ``bias_senders``. The state's error is ``e + sum_s S_s u_s``, with ``e ~ N(0, P)`` and ``u_s ~ N(0, I_3)``
   the unit alignment error of neighbour s (``xi_s = L_s u_s``, see ``TrackExchange.bias_loadings``), so
@@ -38,6 +43,11 @@ _FIELDS = (
     "updated_variance",
     "bias_sensitivity",
     "backup_bias_sensitivity",
+    "seen_positions",
+    "seen_covariances",
+    "seen_stamps",
+    "own_seen",
+    "scores",
 )
 
 
@@ -64,6 +74,11 @@ class TrackBank:
     bias_senders: list[str] = field(default_factory=list)
     bias_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 3)))
     backup_bias_sensitivity: np.ndarray = field(default_factory=lambda: np.zeros((0, 0, 4, 3)))
+    seen_positions: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    seen_covariances: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)))
+    seen_stamps: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    own_seen: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -82,8 +97,11 @@ class TrackBank:
         confirmed: np.ndarray,
         established: np.ndarray,
         created: float,
+        own_seen: bool = True,
+        scores: np.ndarray | float = 0.0,
     ) -> np.ndarray:
-        """Add tracks; returns their row indices."""
+        """Add tracks; returns their row indices. ``own_seen``: whether this robot measured them (it started
+        them at its detections); ``scores``: their initial track scores."""
         n = len(ids)
         start = len(self.ids)
         self.ids.extend(ids)
@@ -103,6 +121,11 @@ class TrackBank:
             "updated_variance": position_variance(covariances),
             "bias_sensitivity": np.zeros((n, len(self.bias_senders), 4, 3)),
             "backup_bias_sensitivity": np.zeros((n, len(self.bias_senders), 4, 3)),
+            "seen_positions": states[:, :2].copy(),
+            "seen_covariances": covariances[:, :2, :2].copy(),
+            "seen_stamps": np.full(n, created),
+            "own_seen": np.full(n, own_seen),
+            "scores": np.broadcast_to(np.asarray(scores, dtype=float), (n,)).copy(),
         }
         for name in _FIELDS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))

@@ -35,12 +35,15 @@ class TrackInitiator:
 
     def __init__(self, id_prefix: str, config: TrackerConfig):
         self.id_prefix = id_prefix
-        self.confirm_hits = config.confirm_hits
+        self.confirm_hits = config.confirm_hits if config.confirmation == "hits" else 2**31
         self.speed_sigma = config.initial_speed_sigma
         self.next_number = 0
 
-    def start(self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float) -> None:
-        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each."""
+    def start(
+        self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float, score: float = 0.0
+    ) -> None:
+        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each, track score
+        ``score``."""
         n = len(points)
         states = np.zeros((n, 4))
         states[:, :2] = points
@@ -57,6 +60,7 @@ class TrackInitiator:
             confirmed=confirmed,
             established=confirmed,
             created=stamp,
+            scores=score,
         )
 
     @staticmethod
@@ -71,20 +75,32 @@ class TrackInitiator:
             confirmed=np.array([True]),
             established=np.array([True]),
             created=stamp,
+            own_seen=False,
         )
         return int(local_row)
 
-    def reacquire(self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
+    def reacquire(
+        self,
+        bank: TrackBank,
+        row: int,
+        point: np.ndarray,
+        covariance: np.ndarray,
+        restart: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> None:
         """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2): id kept, to be confirmed again,
-        its alignment-error sensitivity cleared; the state before is backed up (once)."""
+        its alignment-error sensitivity cleared; the state before is backed up (once). ``restart``: the state
+        (4,) and covariance (4, 4) to restart with instead of ``(z, 0, 0)`` (:func:`.identity.gap_restart`)."""
         if not bank.has_backup[row]:
             bank.backup_states[row] = bank.states[row]
             bank.backup_covariances[row] = bank.covariances[row]
             bank.backup_bias_sensitivity[row] = bank.bias_sensitivity[row]
             bank.has_backup[row] = True
         bank.bias_sensitivity[row] = 0.0
-        bank.states[row] = [point[0], point[1], 0.0, 0.0]
-        bank.covariances[row] = initial_covariance(covariance, self.speed_sigma)
+        if restart is None:
+            bank.states[row] = [point[0], point[1], 0.0, 0.0]
+            bank.covariances[row] = initial_covariance(covariance, self.speed_sigma)
+        else:
+            bank.states[row], bank.covariances[row] = restart
         bank.hits[row] = 0
         bank.confirmed[row] = False
         bank.staleness[row] = 0

@@ -7,7 +7,8 @@ the robot's local frame [m].
 * :func:`lose`: an established track nobody observed for ``coast_frames`` frames is lost: no longer
   reported, velocity forgotten, position a random walk (its id kept for re-identification);
 * the rows to delete: tentative ones unobserved for ``tentative_kappa`` frames, established ones unobserved
-  for ``kappa``, live ones whose position standard deviation exceeds ``max_position_std``;
+  for ``kappa``, live ones whose position standard deviation exceeds ``max_position_std``; with the track
+  score (:mod:`.scoring`), the score confirms and drops instead of ``confirm_hits``;
 * :class:`FrameClock` and :func:`skip_frames`: a gap in the log counts as the frames it stands for;
 * :class:`DuplicateMerger`: two live tracks on top of each other for ``merge_frames`` frames are merged.
 """
@@ -32,23 +33,36 @@ def lost_rows(bank: TrackBank, coast_frames: int) -> np.ndarray:
 
 
 def count_frame(
-    bank: TrackBank, observed: np.ndarray, neighbor_staleness: np.ndarray, config: TrackerConfig
+    bank: TrackBank,
+    observed: np.ndarray,
+    neighbor_staleness: np.ndarray,
+    config: TrackerConfig,
+    decided: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
-    """Count this frame's observations, confirm and lose tracks; returns the (n,) rows to delete."""
+    """Count this frame's observations, confirm and lose tracks; returns the (n,) rows to delete.
+
+    ``decided``: the (n,) rows that the track score confirms and drops (:mod:`.scoring`), instead of
+    confirming at ``confirm_hits``; a dropped tentative track is deleted, a dropped re-acquisition is lost
+    again (its state before restored)."""
     cfg = config
     bank.staleness = np.where(observed, 0, np.minimum(bank.staleness, neighbor_staleness) + 1)
     bank.hits = bank.hits + observed
-    newly = ~bank.confirmed & (bank.hits >= cfg.confirm_hits)
+    if decided is None:
+        newly, dropped = ~bank.confirmed & (bank.hits >= cfg.confirm_hits), np.zeros(len(bank), dtype=bool)
+    else:
+        newly, dropped = ~bank.confirmed & decided[0], ~bank.confirmed & decided[1] & ~decided[0]
     bank.confirmed |= newly
     bank.established |= bank.confirmed
     bank.has_backup &= ~newly  # a confirmed re-acquisition keeps its new state
+    returned = dropped & bank.established & (bank.staleness < cfg.coast_frames)
+    bank.staleness[returned] = cfg.coast_frames  # lost again, from the state it had before
     becoming_lost = bank.established & (bank.staleness == cfg.coast_frames)
     if becoming_lost.any():
-        lose(bank, becoming_lost, cfg.initial_speed_sigma)
+        lose(bank, becoming_lost, cfg.initial_speed_sigma, forget_velocity=cfg.lost_velocity_time is None)
     live = ~lost_rows(bank, cfg.coast_frames)
     position_std = np.sqrt(position_variance(bank.total_covariances()))
     return (
-        (~bank.established & (bank.staleness >= cfg.tentative_kappa))
+        (~bank.established & ((bank.staleness >= cfg.tentative_kappa) | dropped))
         | (bank.established & (bank.staleness >= cfg.kappa))
         | (live & (position_std > cfg.max_position_std))
     )
@@ -101,14 +115,16 @@ def skip_frames(bank: TrackBank, missed: int, config: TrackerConfig) -> np.ndarr
     bank.staleness = bank.staleness + missed
     becoming_lost = lost_rows(bank, cfg.coast_frames) & ~was_lost
     if becoming_lost.any():
-        lose(bank, becoming_lost, cfg.initial_speed_sigma)
+        lose(bank, becoming_lost, cfg.initial_speed_sigma, forget_velocity=cfg.lost_velocity_time is None)
     return (~bank.established & (bank.staleness >= cfg.tentative_kappa)) | (
         bank.established & (bank.staleness >= cfg.kappa)
     )
 
 
-def lose(bank: TrackBank, rows: np.ndarray, speed_sigma: float) -> None:
-    """Lose ``rows`` (bool mask): forget the velocity (its variance back to ``speed_sigma^2``), keep position and id.
+def lose(bank: TrackBank, rows: np.ndarray, speed_sigma: float, *, forget_velocity: bool = True) -> None:
+    """Lose ``rows`` (bool mask): keep position and id and, with ``forget_velocity``, forget the velocity (its
+    variance back to ``speed_sigma^2``); without, the velocity is kept for the lost tracks' predictor
+    (:class:`~motlee_graph.tracking.motion.DecayingVelocity`).
 
     A track whose tentative re-acquisition was never confirmed goes back to its state before it.
     """
@@ -120,6 +136,8 @@ def lose(bank: TrackBank, rows: np.ndarray, speed_sigma: float) -> None:
     bank.has_backup[rows] = False
     bank.confirmed[rows] = False
     bank.hits[rows] = 0  # it must be observed again before it is confirmed again
+    if not forget_velocity:
+        return
     bank.states[rows, 2:] = 0.0
     covariances = bank.covariances[rows]
     covariances[:, :2, 2:] = 0.0

@@ -6,7 +6,16 @@ spectral density ``q = sigma_a^2`` [m^2/s^3] per axis:
 
     A = [[I, dt I], [0, I]],   Q = q [[dt^3/3 I, dt^2/2 I], [dt^2/2 I, dt I]].
 
-:func:`predict_tracks` moves a whole track bank: live tracks by the predictor, lost ones by a random walk.
+A lost track (nobody sees it for a while) is moved by :class:`DecayingVelocity`: its velocity is an
+Ornstein-Uhlenbeck process of time constant theta [s] and stationary standard deviation sigma_s [m/s] per
+axis, ``dv = -v / theta dt + sqrt(2 sigma_s^2 / theta) dW``, so a person who left the view keeps walking
+the way they went for a while, then could be anywhere near. Per axis, with ``e = exp(-dt / theta)``:
+
+    A = [[1, theta (1 - e)], [0, e]],
+    Q = sigma_s^2 [[theta^2 (2 dt / theta - 3 + 4 e - e^2), theta (1 - e)^2], [theta (1 - e)^2, 1 - e^2]].
+
+:func:`predict_tracks` moves a whole track bank: live tracks by the predictor, lost ones by the decaying
+velocity or (without it) by a random walk of the position.
 """
 
 from __future__ import annotations
@@ -15,7 +24,7 @@ import numpy as np
 
 from .bank import TrackBank
 
-__all__ = ["ConstantVelocity", "H", "predict_tracks"]
+__all__ = ["ConstantVelocity", "DecayingVelocity", "H", "predict_tracks"]
 
 H = np.hstack([np.eye(2), np.zeros((2, 2))])
 """Measurement matrix: detections observe the position, ``z = H x + v``."""
@@ -59,13 +68,56 @@ class ConstantVelocity:
         return predicted, 0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
-def predict_tracks(bank: TrackBank, predictor: ConstantVelocity, dt: float, lost: np.ndarray, diffusion: float) -> None:
+class DecayingVelocity(ConstantVelocity):
+    """The lost tracks' predictor (module docstring): velocity decaying with time constant ``theta`` [s] to a
+    stationary standard deviation ``speed_sigma`` [m/s] per axis."""
+
+    def __init__(self, theta: float, speed_sigma: float):
+        if not (theta > 0 and speed_sigma > 0):
+            raise ValueError(f"theta and speed_sigma must be > 0, got {theta} and {speed_sigma}")
+        self.theta, self.variance = theta, speed_sigma**2
+        self._cached = None
+
+    def transition(self, dt: float) -> np.ndarray:
+        e = np.exp(-dt / self.theta)
+        a = np.eye(4)
+        a[0, 2] = a[1, 3] = self.theta * (1.0 - e)
+        a[2, 2] = a[3, 3] = e
+        return a
+
+    def process_noise(self, dt: float) -> np.ndarray:
+        th, e = self.theta, np.exp(-dt / self.theta)
+        pp = th**2 * (2.0 * dt / th - 3.0 + 4.0 * e - e**2)
+        pv = th * (1.0 - e) ** 2
+        block = np.array([[pp, pv], [pv, 1.0 - e**2]]) * self.variance
+        out = np.zeros((4, 4))
+        for axis in (0, 1):
+            idx = [axis, axis + 2]
+            out[np.ix_(idx, idx)] = block
+        return out
+
+
+def predict_tracks(
+    bank: TrackBank,
+    predictor: ConstantVelocity,
+    dt: float,
+    lost: np.ndarray,
+    diffusion: float,
+    lost_predictor: ConstantVelocity | None = None,
+) -> None:
     """Predict ``bank`` over ``dt`` [s]: ``x^+ = A x``, ``P^+ = A P A^T + Q`` for the live tracks, ``S^+ = A S``
-    for every alignment-error sensitivity, and for the ``lost`` ones (their velocity is zero) a random walk of
-    the position, ``P_xx += diffusion dt`` per axis (``lost_diffusion`` [m^2/s])."""
+    for every alignment-error sensitivity, and the ``lost`` ones by ``lost_predictor`` (a
+    :class:`DecayingVelocity`), or without one (their velocity is then zero) by a random walk of the position,
+    ``P_xx += diffusion dt`` per axis (``lost_diffusion`` [m^2/s])."""
     live = ~lost
     if live.any():
         bank.states[live], bank.covariances[live] = predictor.predict(bank.states[live], bank.covariances[live], dt)
+    if lost_predictor is not None:
+        if lost.any():
+            bank.states[lost], bank.covariances[lost] = lost_predictor.predict(
+                bank.states[lost], bank.covariances[lost], dt
+            )
+        lost = np.zeros_like(lost)  # no random walk on top
     if bank.bias_sensitivity.shape[1] and dt > 0:
         # a lost track's velocity rows are zero, so A leaves it as it is
         bank.bias_sensitivity = np.einsum("ij,nkja->nkia", predictor.transition(dt), bank.bias_sensitivity)

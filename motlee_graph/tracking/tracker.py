@@ -39,13 +39,15 @@ from .association import assign_cascade, assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
 from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
 from .frame import FrameState
+from .identity import gap_restart, remember_seen
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
 from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, skip_frames
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
-from .motion import ConstantVelocity, predict_tracks
+from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
 from .reporting import provisional_tracks, reported_rows, reported_tracks
+from .scoring import TrackScorer
 
 __all__ = ["DynamicCorrespondence", "KCFTracker"]
 
@@ -72,6 +74,9 @@ class KCFTracker:
         self.config = cfg = config or TrackerConfig()
         self.object_class = object_class
         self.predictor = predictor or ConstantVelocity(cfg.acceleration_noise)
+        theta = cfg.lost_velocity_time
+        self.lost_predictor = None if theta is None else DecayingVelocity(theta, cfg.initial_speed_sigma)
+        self.scorer = TrackScorer(cfg)
         self.sensing = OwnDetections(object_class, cfg.own_pose_uncertainty, cfg.pose_uncertainty_horizon)
         self.bank = TrackBank()
         self.mapper = TrackMapper(cfg)
@@ -146,10 +151,12 @@ class KCFTracker:
             self.bank.keep(~skip_frames(self.bank, missed, self.config))
             self.mapper.keep_only(set(self.bank.ids))
         bank, lost = self.bank, self.lost()
-        predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion)
+        predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion, self.lost_predictor)
         own = self.sensing(stamp, odometry_pose, odometry_covariance, detections)
         self._frame = frame = FrameState(stamp, len(bank), own, bank.staleness.copy())
+        self.scorer.sense(np.array([d.position for d in detections if d.class_name == self.object_class]))
         if not len(own):
+            self.scorer.count_association(bank, lost, [], 0)
             return
         # Matching cascade: tracks observed last frame, then coasting ones, then lost ones: squared Mahalanobis
         # distances favour uncertain tracks, so in one joint assignment a coasting track could take the
@@ -158,7 +165,8 @@ class KCFTracker:
         fresh = live & (bank.staleness == 0)
         likelihood = self.config.association_cost == "likelihood"
         stages = [(np.flatnonzero(fresh), likelihood), (np.flatnonzero(live & ~fresh), likelihood)]
-        stages.append((np.flatnonzero(lost), True))
+        bound = self.scorer.reidentify_bound() if self.config.reidentify_by == "likelihood_ratio" else None
+        stages.append((np.flatnonzero(lost), True, bound))
         total = bank.total_covariances()
         pairs, frame.unassigned = assign_cascade(
             own.points,
@@ -168,13 +176,23 @@ class KCFTracker:
             stages,
             self._gate(self.config.gate_probability),
         )
+        self.scorer.count_association(bank, lost, pairs, len(own))
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
             if stage == 2:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
 
     def _reacquire(self, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
-        self.initiator.reacquire(self.bank, row, point, covariance)
+        """Restart lost ``row`` at a measurement: scored by its return's likelihood ratio, restarted with the
+        velocity over the gap (``reacquire_velocity`` "gap", :func:`.identity.gap_restart`) or none."""
+        cfg, bank = self.config, self.bank
+        restart = None
+        if cfg.reacquire_velocity == "gap":
+            restart = gap_restart(
+                bank, row, point, covariance, self._frame.stamp, cfg.acceleration_noise, cfg.initial_speed_sigma
+            )
+        bank.scores[row] = self.scorer.return_score(bank, row, point, covariance)
+        self.initiator.reacquire(bank, row, point, covariance, restart)
         self._frame.restarted(row)
 
     def exchange_for(
@@ -229,6 +247,7 @@ class KCFTracker:
         if intake.adopted and frame.unassigned:
             self._associate_leftovers(np.array(intake.adopted))
         self._received = intake.sightings()
+        self.scorer.update(bank, frame, ~bank.confirmed & ~self.lost() & ~frame.reinitialised)
         self._update(intake)
         self._co_observed = intake.co_observations(bank, self._frame)
         self._manage()
@@ -315,17 +334,20 @@ class KCFTracker:
                 bank.bias_sensitivity, bank.covariances, frame.info_matrices, weighted
             )
         bank.updated_variance[frame.observed] = position_variance(bank.covariances[frame.observed])
+        remember_seen(bank, frame.observed, frame.stamp)
 
     def _manage(self) -> None:
         """Confirm, lose and delete; start tracks from the detections left over; merge duplicates."""
         bank, frame = self.bank, self._frame
-        dead = count_frame(bank, frame.observed, frame.neighbor_staleness, self.config)
+        decided = self.scorer.decisions(bank) if self.config.confirmation == "score" else None
+        dead = count_frame(bank, frame.observed, frame.neighbor_staleness, self.config, decided)
         if dead.any():
             bank.keep(~dead)
             frame.keep(~dead)
+        bank.own_seen[: len(frame.own_observed)] = frame.own_observed
         if frame.unassigned:
-            own = frame.detections
-            self.initiator.start(bank, own.points[frame.unassigned], own.covariances[frame.unassigned], frame.stamp)
+            own, new = frame.detections, frame.unassigned
+            self.initiator.start(bank, own.points[new], own.covariances[new], frame.stamp, self.scorer.start_score())
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
