@@ -26,6 +26,7 @@ def tracker_config(**overrides) -> TrackerConfig:
     base = dict(
         own_pose_uncertainty="none",
         confirm_hits=2,
+        confirmation="hits",  # these tests count hits (the track score has its own tests)
         coast_frames=10,
         kappa=50,
         gate_probability=0.999,

@@ -24,7 +24,14 @@ from motlee_graph.tracking.measurements import LocalDetections, OwnDetections
 IDENTITY = gtsam.Pose2()
 ZERO3 = np.zeros((3, 3))
 R = np.eye(2) * 0.05**2
-CFG = TrackerConfig(own_pose_uncertainty="none", confirm_hits=2, coast_frames=5, merge_frames=2, merge_distance=0.3)
+CFG = TrackerConfig(
+    own_pose_uncertainty="none",
+    confirm_hits=2,
+    confirmation="hits",  # these tests count hits (the track score has its own tests)
+    coast_frames=5,
+    merge_frames=2,
+    merge_distance=0.3,
+)
 
 
 def bank_with(points, *, established=False) -> TrackBank:

@@ -82,6 +82,7 @@ def config(**overrides) -> TrackerConfig:
     base = dict(
         own_pose_uncertainty="none",
         confirm_hits=1,
+        confirmation="hits",  # these tests count hits (the track score has its own tests)
         gate_probability=1 - 1e-9,
         track_gate_probability=1 - 1e-9,
         acceleration_noise=0.7,

@@ -25,6 +25,7 @@ def config(**overrides) -> TrackerConfig:
         own_pose_uncertainty="none",
         confirm_hits=3,
         tentative_kappa=3,
+        confirmation="hits",  # these tests count hits (the track score has its own tests)
         coast_frames=10,
         kappa=50,
         gate_probability=0.999,
@@ -242,7 +243,9 @@ def test_established_track_is_deleted_after_kappa_frames_unobserved_by_anyone():
 
 
 def test_coasting_track_is_reported_until_coast_frames_then_lost_and_reidentified():
-    cfg = config(confirm_hits=2, coast_frames=5, kappa=100, lost_diffusion=1.0)
+    cfg = config(  # the random walk of a lost track (lost_velocity_time None)
+        confirm_hits=2, coast_frames=5, kappa=100, lost_velocity_time=None, lost_diffusion=1.0
+    )
     tracker = KCFTracker("alpha", cfg)
     velocity = np.array([0.5, 0.0])
     for k in range(20):
@@ -347,7 +350,7 @@ def test_lost_track_is_reidentified_by_the_team_when_one_robot_sees_it_again():
 
 
 def test_lost_track_position_uncertainty_is_a_random_walk():
-    cfg = config(confirm_hits=1, coast_frames=3, kappa=100, lost_diffusion=0.5)
+    cfg = config(confirm_hits=1, coast_frames=3, kappa=100, lost_velocity_time=None, lost_diffusion=0.5)  # that model
     tracker = KCFTracker("alpha", cfg)
     for k in range(5):
         solo_frame(tracker, k, [[1.0, 1.0]])
