@@ -36,7 +36,7 @@ _PRIOR_DETECTION = 0.9
 _PRIOR_CLUTTER = 0.2  # false alarms per frame
 _PRIOR_BIRTHS = 0.01  # new targets per frame
 _BEARING_BINS = 72  # 5 deg sectors of the sensing region
-_MIN_AREA = 1.0  # [m^2]
+_MIN_AREA = 10.0  # [m^2]: below any person detector (60 deg out to 5 m is 13 m^2), while few sectors are known
 _LOG_2PI = math.log(2.0 * math.pi)
 
 
@@ -55,7 +55,8 @@ class DetectorStatistics:
       the area of the sensing region;
     * ``birth_density`` beta_NT [1/m^2]: new tracks confirmed per frame over the same area;
     * ``area`` [m^2]: the sensing region, the sectors of bearing (5 deg each, body frame) in which a detection
-      was ever made, out to the largest range seen: ``sum 1/2 dtheta r_max^2``.
+      was ever made, out to the largest range seen: ``sum 1/2 dtheta r_max^2`` (at least 10 m^2, while
+      the detections seen so far fill only part of it).
 
     Every estimate starts from a prior worth 20 frames (P_D 0.9, 0.2 false alarms and 0.01 new targets per
     frame), so the first frames are not decided by a handful of counts.
