@@ -160,7 +160,7 @@ def test_a_false_alarm_far_from_a_lost_track_does_not_take_it_over():
         rng = np.random.default_rng(5)
         tracker = KCFTracker("alpha", config(reidentify_by=rule))
         for k in range(100):
-            frame(tracker, k, _clutter(rng, 3) + [[3.0, 0.0]])
+            frame(tracker, k, [*_clutter(rng, 3), [3.0, 0.0]])
         (person,) = reported(tracker)
         for k in range(100, 120):
             frame(tracker, k, [])
