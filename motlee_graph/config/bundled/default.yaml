@@ -11,6 +11,13 @@ tracker:
   merge_gate_probability: 0.9
   merge_frames: 10
   confirm_hits: 3
+  confirmation: score
+  score_false_confirm: 0.001
+  score_true_drop: 0.01
+  score_memory_frames: 300.0
+  reidentify_by: likelihood_ratio
+  lost_velocity_time: 3.0
+  reacquire_velocity: gap
   coast_frames: 10
   lost_diffusion: 1.0
   kappa: 300

@@ -6,6 +6,7 @@ tracker:
   acceleration_noise: 0.3   # [m/s^2] iRobot Creates accelerate gently
   coast_frames: 30          # 3 s at 10 Hz: sightings are sparse
   confirm_hits: 2
+  confirmation: hits        # confirm_hits as tuned here; the track score is unmeasured on MRCLAM
   tentative_kappa: 8
   report_max_coast_std: null   # coasting between sparse sightings is the normal case, and stays right
   coupling_sigma: 0.5   # alignment errors here are large (wrong landmark pairs): couple only where certain
