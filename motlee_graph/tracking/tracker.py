@@ -35,7 +35,7 @@ from ..config import TrackerConfig
 from ..io.messages import Detection, Pose, Track
 from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
-from .association import assign_cascade, assign_gated, chi2_gate
+from .association import assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
 from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
 from .frame import FrameState
@@ -46,6 +46,7 @@ from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, ski
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
+from .reidentification import deferred_returns, match_detections
 from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
 
@@ -158,23 +159,15 @@ class KCFTracker:
         if not len(own):
             self.scorer.count_association(bank, lost, [], 0)
             return
-        # Matching cascade: tracks observed last frame, then coasting ones, then lost ones: squared Mahalanobis
-        # distances favour uncertain tracks, so in one joint assignment a coasting track could take the
-        # measurement of a well-tracked object next to it (ranking by likelihood tempers it too).
-        live = ~lost
-        fresh = live & (bank.staleness == 0)
-        likelihood = self.config.association_cost == "likelihood"
-        stages = [(np.flatnonzero(fresh), likelihood), (np.flatnonzero(live & ~fresh), likelihood)]
-        bound = self.scorer.reidentify_bound() if self.config.reidentify_by == "likelihood_ratio" else None
-        stages.append((np.flatnonzero(lost), True, bound))
-        total = bank.total_covariances()
-        pairs, frame.unassigned = assign_cascade(
+        cfg = self.config
+        pairs, frame.unassigned = match_detections(
+            bank,
             own.points,
             own.covariances,
-            bank.states[:, :2],
-            total[:, :2, :2],
-            stages,
-            self._gate(self.config.gate_probability),
+            lost,
+            self._gate(cfg.gate_probability),
+            cfg.association_cost == "likelihood",
+            self.scorer if cfg.reidentify_by == "likelihood_ratio" else None,
         )
         self.scorer.count_association(bank, lost, pairs, len(own))
         for detection, track, stage in pairs:
@@ -338,12 +331,16 @@ class KCFTracker:
 
     def _manage(self) -> None:
         """Confirm, lose and delete; start tracks from the detections left over; merge duplicates."""
-        bank, frame = self.bank, self._frame
-        decided = self.scorer.decisions(bank) if self.config.confirmation == "score" else None
-        dead = count_frame(bank, frame.observed, frame.neighbor_staleness, self.config, decided)
-        if dead.any():
-            bank.keep(~dead)
-            frame.keep(~dead)
+        bank, frame, cfg = self.bank, self._frame, self.config
+        decided = self.scorer.decisions(bank) if cfg.confirmation == "score" else None
+        unproven = ~bank.established
+        keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
+        born = unproven & bank.established & keep
+        if cfg.reidentify_by == "likelihood_ratio" and born.any():
+            keep &= ~self._resume(np.flatnonzero(born), keep)
+        if not keep.all():
+            bank.keep(keep)
+            frame.keep(keep)
         bank.own_seen[: len(frame.own_observed)] = frame.own_observed
         if frame.unassigned:
             own, new = frame.detections, frame.unassigned
@@ -351,6 +348,19 @@ class KCFTracker:
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
+
+    def _resume(self, born: np.ndarray, alive: np.ndarray) -> np.ndarray:
+        """Deferred re-identification (:func:`.reidentification.deferred_returns`): a track confirmed this frame
+        that is unambiguously the return of a lost track takes its id; returns the (n,) lost rows replaced."""
+        bank, stats, cfg = self.bank, self.scorer.statistics, self.config
+        lost = np.flatnonzero(self.lost() & alive)
+        gate, p_d, births = self._gate(cfg.gate_probability), stats.detection_probability, stats.birth_density
+        replaced = np.zeros(len(bank), dtype=bool)
+        for new, old in deferred_returns(bank, born, lost, gate, p_d, births, cfg.initial_speed_sigma):
+            self.mapper.rename(bank.ids[new], bank.ids[old])
+            bank.ids[new] = bank.ids[old]
+            replaced[old] = True
+        return replaced
 
     # ------------------------------------------------------------------------------------------ output
 

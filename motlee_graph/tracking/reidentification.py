@@ -1,0 +1,157 @@
+"""Re-identification of lost tracks decided by likelihood ratio, and deferred where it is ambiguous.
+
+A returning person may be any of the lost tracks near where they reappear, or somebody new. With P_D the
+detection probability and beta_FA, beta_NT the false-alarm and new-target densities [1/m^2]
+(:mod:`.scoring`), the hypotheses for a detection z that no live track explains have the weights
+
+    l_t = P_D N(z; H x_t^+, S_t)  (lost track t returns),    l_0 = beta_FA + beta_NT  (clutter or new).
+
+:func:`unambiguous_returns` keeps a re-acquisition of t only where t is the more likely explanation of all,
+``l_t > sum_{t' != t} l_t' + l_0`` (posterior above 1/2). Otherwise the detection starts a new tentative
+track and the decision waits: :func:`deferred_returns` takes it up when that track is confirmed, some frames
+later, with its whole state, position and velocity (4 dof), against the lost tracks predicted to the same
+time:
+
+    l_t = P_D N(x - x_t; 0, P + P_t),    l_0 = beta_NT N(v; 0, sigma_s^2 I + P_vv),
+
+a new target's velocity being a priori N(0, sigma_s^2 I), sigma_s = ``initial_speed_sigma``. The same
+posterior test decides, and the confirmed track then carries the lost track's id. Candidates come from the
+gated pairs (k-d tree, :func:`~motlee_graph.tracking.gating.candidate_pairs`), so the cost stays
+n log n in the frame's tracks and detections. Positions [m], velocities [m/s], local frame.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .association import assign_cascade
+from .bank import TrackBank
+from .gating import candidate_pairs
+from .scoring import TrackScorer, log_likelihoods
+
+__all__ = ["deferred_returns", "match_detections", "unambiguous_returns"]
+
+_LOG_2PI = np.log(2.0 * np.pi)
+
+
+def _posterior_wins(log_weights: np.ndarray, owners: np.ndarray, log_alternative: np.ndarray) -> np.ndarray:
+    """For pairs (owner, candidate) with ``log_weights`` (n,), grouped by ``owners`` (n,), and per owner the log
+    weight of the alternative (indexed by owner): whether each pair's weight exceeds the sum of the other
+    pairs' of its owner plus the alternative."""
+    weights = np.exp(log_weights)
+    totals = np.bincount(owners, weights=weights, minlength=len(log_alternative))
+    return weights > totals[owners] - weights + np.exp(log_alternative[owners])
+
+
+def match_detections(
+    bank: TrackBank,
+    points: np.ndarray,
+    covariances: np.ndarray,
+    lost: np.ndarray,
+    gate: float,
+    by_likelihood: bool,
+    scorer: TrackScorer | None,
+) -> tuple[list[tuple[int, int, int]], list[int]]:
+    """This robot's detections (M, 2) with covariances (M, 2, 2) against the bank's tracks, in a matching
+    cascade (:func:`~motlee_graph.tracking.association.assign_cascade`): tracks observed last frame, then
+    coasting ones, then the ``lost`` ones (re-identification). Squared Mahalanobis distances favour uncertain
+    tracks, so in one joint assignment a coasting track could take the measurement of a well-tracked object
+    next to it (ranking by likelihood, ``by_likelihood``, tempers it too). With a ``scorer``, a lost track is
+    re-acquired only by likelihood ratio and unambiguously (module docstring). Returns ``(detection, row,
+    stage)`` triples and the detections left."""
+    live = ~lost
+    fresh = live & (bank.staleness == 0)
+    stages = [(np.flatnonzero(fresh), by_likelihood), (np.flatnonzero(live & ~fresh), by_likelihood)]
+    lost_rows = np.flatnonzero(lost)
+    stages.append((lost_rows, True, None if scorer is None else scorer.reidentify_bound()))
+    total = bank.total_covariances()[:, :2, :2]
+    pairs, unassigned = assign_cascade(points, covariances, bank.states[:, :2], total, stages, gate)
+    returns = [(m, t) for m, t, stage in pairs if stage == 2]
+    if scorer is None or not returns:
+        return pairs, unassigned
+    stats = scorer.statistics
+    index = {int(row): i for i, row in enumerate(lost_rows)}
+    keep = unambiguous_returns(
+        points,
+        covariances,
+        bank.states[lost_rows, :2],
+        total[lost_rows],
+        [(m, index[t]) for m, t in returns],
+        gate,
+        stats.detection_probability,
+        stats.clutter_density + stats.birth_density,
+    )
+    dropped = {m for (m, _), kept in zip(returns, keep, strict=True) if not kept}
+    return [p for p in pairs if p[0] not in dropped], sorted([*unassigned, *dropped])
+
+
+def unambiguous_returns(
+    points: np.ndarray,
+    covariances: np.ndarray,
+    positions: np.ndarray,
+    position_covariances: np.ndarray,
+    pairs: list[tuple[int, int]],
+    gate: float,
+    detection_probability: float,
+    alternative_density: float,
+) -> list[bool]:
+    """Whether each (detection, lost track) pair of ``pairs`` is unambiguous (module docstring): detections
+    (M, 2) with covariances (M, 2, 2), the lost tracks' predicted positions (L, 2) and covariances (L, 2, 2),
+    every lost track within the chi-square ``gate`` of the detection a competitor; ``alternative_density`` is
+    beta_FA + beta_NT [1/m^2]."""
+    if not pairs:
+        return []
+    rows, cols = candidate_pairs(points, covariances, positions, position_covariances, gate)
+    log_p = np.log(detection_probability)
+    chosen = np.array(pairs, dtype=np.int64)
+    # the chosen pairs are in the gate by construction; add them in case rounding kept one out
+    rows, cols = np.concatenate([rows, chosen[:, 0]]), np.concatenate([cols, chosen[:, 1]])
+    key = np.unique(rows * (len(positions) + 1) + cols, return_index=True)[1]  # each pair once
+    rows, cols = rows[key], cols[key]
+    total = covariances[rows] + position_covariances[cols]
+    innovation = points[rows] - positions[cols]
+    log_w = log_p + log_likelihoods(innovation, total)
+    d2 = np.einsum("ni,nij,nj->n", innovation, np.linalg.inv(total), innovation)
+    width = len(positions) + 1
+    inside = (d2 <= gate) | np.isin(rows * width + cols, chosen[:, 0] * width + chosen[:, 1])
+    rows, cols, log_w = rows[inside], cols[inside], log_w[inside]
+    wins = _posterior_wins(log_w, rows, np.full(len(points), np.log(alternative_density)))
+    won = set(zip(rows[wins].tolist(), cols[wins].tolist(), strict=True))
+    return [(int(m), int(t)) in won for m, t in pairs]
+
+
+def deferred_returns(
+    bank: TrackBank,
+    confirmed: np.ndarray,
+    lost: np.ndarray,
+    gate: float,
+    detection_probability: float,
+    birth_density: float,
+    speed_sigma: float,
+) -> list[tuple[int, int]]:
+    """``(new row, lost row)``: the tracks ``confirmed`` this frame (rows, never established before) that are,
+    unambiguously, the return of a ``lost`` track (rows) (module docstring); each lost row at most once."""
+    if not len(confirmed) or not len(lost):
+        return []
+    covariances = bank.total_covariances()
+    positions = bank.states[:, :2]
+    rows, cols = candidate_pairs(
+        positions[confirmed], covariances[confirmed, :2, :2], positions[lost], covariances[lost, :2, :2], gate
+    )
+    if not len(rows):
+        return []
+    new, old = confirmed[rows], lost[cols]
+    difference = bank.states[new] - bank.states[old]
+    total = covariances[new] + covariances[old]
+    d2 = np.einsum("ni,nij,nj->n", difference, np.linalg.inv(total), difference)
+    log_w = np.log(detection_probability) - 0.5 * (d2 + np.linalg.slogdet(total)[1]) - 2.0 * _LOG_2PI
+    velocity_covariance = covariances[confirmed, 2:, 2:] + np.eye(2) * speed_sigma**2
+    log_new = np.log(birth_density) + log_likelihoods(bank.states[confirmed, 2:], velocity_covariance)
+    wins = _posterior_wins(log_w, rows, log_new)
+    out: list[tuple[int, int]] = []
+    taken: set[int] = set()
+    for r, c in sorted(zip(new[wins].tolist(), old[wins].tolist(), strict=True)):
+        if c not in taken:
+            out.append((r, c))
+            taken.add(c)
+    return out
