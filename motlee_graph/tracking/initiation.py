@@ -5,7 +5,8 @@
 * :meth:`TrackInitiator.adopt`: a local copy of a neighbour's confirmed track (its state and covariance
   already in this robot's frame), under the neighbour's team-wide id;
 * :meth:`TrackInitiator.reacquire`: a lost track that a measurement explains restarts there, keeps its id and
-  must be confirmed again; its state before is kept, to be restored if that never happens.
+  must be confirmed again; its state before is kept, to be restored if that never happens. Its velocity is
+  the one over the gap (observation-centric, :mod:`.identity`) or zero.
 
 A track that starts at a measurement z with covariance R [m^2] has the state ``(z, 0, 0)`` [m, m/s] and the
 covariance ``blkdiag(R, sigma_v^2 I)``, sigma_v = ``initial_speed_sigma`` [m/s].
@@ -18,6 +19,7 @@ import numpy as np
 from ..config import TrackerConfig
 from ..transport.messages import TrackExchange
 from .bank import TrackBank
+from .identity import gap_restart
 
 __all__ = ["TrackInitiator", "initial_covariance"]
 
@@ -37,6 +39,8 @@ class TrackInitiator:
         self.id_prefix = id_prefix
         self.confirm_hits = config.confirm_hits if config.confirmation == "hits" else 2**31
         self.speed_sigma = config.initial_speed_sigma
+        self.gap_velocity = config.reacquire_velocity == "gap"
+        self.acceleration_noise = config.acceleration_noise
         self.next_number = 0
 
     def start(
@@ -79,17 +83,14 @@ class TrackInitiator:
         )
         return int(local_row)
 
-    def reacquire(
-        self,
-        bank: TrackBank,
-        row: int,
-        point: np.ndarray,
-        covariance: np.ndarray,
-        restart: tuple[np.ndarray, np.ndarray] | None = None,
-    ) -> None:
-        """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2): id kept, to be confirmed again,
-        its alignment-error sensitivity cleared; the state before is backed up (once). ``restart``: the state
-        (4,) and covariance (4, 4) to restart with instead of ``(z, 0, 0)`` (:func:`.identity.gap_restart`)."""
+    def reacquire(self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray, stamp: float) -> None:
+        """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2) at ``stamp`` [s]: id kept, to be
+        confirmed again, its alignment-error sensitivity cleared; the state before is backed up (once). With
+        ``reacquire_velocity`` "gap" the velocity is the one over the gap (:func:`.identity.gap_restart`), else
+        zero."""
+        restart = None
+        if self.gap_velocity:
+            restart = gap_restart(bank, row, point, covariance, stamp, self.acceleration_noise, self.speed_sigma)
         if not bank.has_backup[row]:
             bank.backup_states[row] = bank.states[row]
             bank.backup_covariances[row] = bank.covariances[row]

@@ -29,7 +29,7 @@ from .bank import TrackBank
 from .gating import candidate_pairs
 from .scoring import TrackScorer, log_likelihoods
 
-__all__ = ["deferred_returns", "match_detections", "unambiguous_returns"]
+__all__ = ["deferred_returns", "match_detections", "resume_identities", "unambiguous_returns"]
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
@@ -155,3 +155,19 @@ def deferred_returns(
             out.append((r, c))
             taken.add(c)
     return out
+
+
+def resume_identities(
+    bank: TrackBank, mapper, born: np.ndarray, lost: np.ndarray, gate: float, scorer: TrackScorer, speed_sigma: float
+) -> np.ndarray:
+    """Give the tracks ``born`` (rows confirmed this frame) that are unambiguously the return of a ``lost``
+    track (rows) its id (:func:`deferred_returns`), renaming the links of ``mapper`` (a TrackMapper) to them;
+    returns the (n,) bool lost rows they replace, to delete."""
+    stats = scorer.statistics
+    replaced = np.zeros(len(bank), dtype=bool)
+    p_d, births = stats.detection_probability, stats.birth_density
+    for new, old in deferred_returns(bank, born, lost, gate, p_d, births, speed_sigma):
+        mapper.rename(bank.ids[new], bank.ids[old])
+        bank.ids[new] = bank.ids[old]
+        replaced[old] = True
+    return replaced

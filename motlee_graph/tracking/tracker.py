@@ -39,14 +39,14 @@ from .association import assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
 from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
 from .frame import FrameState
-from .identity import gap_restart, remember_seen
+from .identity import remember_seen
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
 from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, skip_frames
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
-from .reidentification import deferred_returns, match_detections
+from .reidentification import match_detections, resume_identities
 from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
 
@@ -176,16 +176,9 @@ class KCFTracker:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
 
     def _reacquire(self, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
-        """Restart lost ``row`` at a measurement: scored by its return's likelihood ratio, restarted with the
-        velocity over the gap (``reacquire_velocity`` "gap", :func:`.identity.gap_restart`) or none."""
-        cfg, bank = self.config, self.bank
-        restart = None
-        if cfg.reacquire_velocity == "gap":
-            restart = gap_restart(
-                bank, row, point, covariance, self._frame.stamp, cfg.acceleration_noise, cfg.initial_speed_sigma
-            )
-        bank.scores[row] = self.scorer.return_score(bank, row, point, covariance)
-        self.initiator.reacquire(bank, row, point, covariance, restart)
+        """Restart lost ``row`` at a measurement, scored by its return's likelihood ratio (:mod:`.scoring`)."""
+        self.bank.scores[row] = self.scorer.return_score(self.bank, row, point, covariance)
+        self.initiator.reacquire(self.bank, row, point, covariance, self._frame.stamp)
         self._frame.restarted(row)
 
     def exchange_for(
@@ -350,17 +343,9 @@ class KCFTracker:
         self.mapper.keep_only(set(bank.ids))
 
     def _resume(self, born: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Deferred re-identification (:func:`.reidentification.deferred_returns`): a track confirmed this frame
-        that is unambiguously the return of a lost track takes its id; returns the (n,) lost rows replaced."""
-        bank, stats, cfg = self.bank, self.scorer.statistics, self.config
-        lost = np.flatnonzero(self.lost() & alive)
-        gate, p_d, births = self._gate(cfg.gate_probability), stats.detection_probability, stats.birth_density
-        replaced = np.zeros(len(bank), dtype=bool)
-        for new, old in deferred_returns(bank, born, lost, gate, p_d, births, cfg.initial_speed_sigma):
-            self.mapper.rename(bank.ids[new], bank.ids[old])
-            bank.ids[new] = bank.ids[old]
-            replaced[old] = True
-        return replaced
+        """Deferred re-identification: the (n,) lost rows whose ids tracks confirmed this frame take over."""
+        lost, gate = np.flatnonzero(self.lost() & alive), self._gate(self.config.gate_probability)
+        return resume_identities(self.bank, self.mapper, born, lost, gate, self.scorer, self.config.initial_speed_sigma)
 
     # ------------------------------------------------------------------------------------------ output
 
