@@ -156,19 +156,10 @@ class KCFTracker:
         own = self.sensing(stamp, odometry_pose, odometry_covariance, detections)
         self._frame = frame = FrameState(stamp, len(bank), own, bank.staleness.copy())
         self.scorer.sense(np.array([d.position for d in detections if d.class_name == self.object_class]))
-        if not len(own):
-            self.scorer.count_association(bank, lost, [], 0)
-            return
         cfg = self.config
-        pairs, frame.unassigned = match_detections(
-            bank,
-            own.points,
-            own.covariances,
-            lost,
-            self._gate(cfg.gate_probability),
-            cfg.association_cost == "likelihood",
-            self.scorer if cfg.reidentify_by == "likelihood_ratio" else None,
-        )
+        scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
+        gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
+        pairs, frame.unassigned = match_detections(bank, own.points, own.covariances, lost, gate, by_likelihood, scorer)
         self.scorer.count_association(bank, lost, pairs, len(own))
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
@@ -329,8 +320,13 @@ class KCFTracker:
         unproven = ~bank.established
         keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
         born = unproven & bank.established & keep
-        if cfg.reidentify_by == "likelihood_ratio" and born.any():
-            keep &= ~self._resume(np.flatnonzero(born), keep)
+        if cfg.reidentify_by == "likelihood_ratio" and born.any():  # deferred re-identification
+            lost, gate, sigma = (
+                np.flatnonzero(self.lost() & keep),
+                self._gate(cfg.gate_probability),
+                cfg.initial_speed_sigma,
+            )
+            keep &= ~resume_identities(bank, self.mapper, np.flatnonzero(born), lost, gate, self.scorer, sigma)
         if not keep.all():
             bank.keep(keep)
             frame.keep(keep)
@@ -341,11 +337,6 @@ class KCFTracker:
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
-
-    def _resume(self, born: np.ndarray, alive: np.ndarray) -> np.ndarray:
-        """Deferred re-identification: the (n,) lost rows whose ids tracks confirmed this frame take over."""
-        lost, gate = np.flatnonzero(self.lost() & alive), self._gate(self.config.gate_probability)
-        return resume_identities(self.bank, self.mapper, born, lost, gate, self.scorer, self.config.initial_speed_sigma)
 
     # ------------------------------------------------------------------------------------------ output
 
