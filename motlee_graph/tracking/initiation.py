@@ -83,13 +83,15 @@ class TrackInitiator:
         )
         return int(local_row)
 
-    def reacquire(self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray, stamp: float) -> None:
+    def reacquire(
+        self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray, stamp: float | None = None
+    ) -> None:
         """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2) at ``stamp`` [s]: id kept, to be
         confirmed again, its alignment-error sensitivity cleared; the state before is backed up (once). With
-        ``reacquire_velocity`` "gap" the velocity is the one over the gap (:func:`.identity.gap_restart`), else
-        zero."""
+        ``reacquire_velocity`` "gap" and a ``stamp`` the velocity is the one over the gap
+        (:func:`.identity.gap_restart`), else zero."""
         restart = None
-        if self.gap_velocity:
+        if self.gap_velocity and stamp is not None:
             restart = gap_restart(bank, row, point, covariance, stamp, self.acceleration_noise, self.speed_sigma)
         if not bank.has_backup[row]:
             bank.backup_states[row] = bank.states[row]
