@@ -85,9 +85,13 @@ class TrackerConfig:
     inside the gate; "gate": whenever inside the gate."""
     lost_velocity_time: float | None = 3.0
     """theta [s]: a lost track keeps its velocity, which decays as an Ornstein-Uhlenbeck process of this
-    time constant with the stationary standard deviation ``initial_speed_sigma`` per axis
+    time constant with the stationary standard deviation ``lost_speed_sigma`` per axis
     (:class:`motlee_graph.tracking.motion.DecayingVelocity`). None: the velocity is forgotten at loss and the
     position is a random walk of intensity ``lost_diffusion``."""
+    lost_speed_sigma: float = 0.75
+    """sigma_s [m/s]: the stationary standard deviation per axis of a lost person's velocity. With theta = 3 s
+    the predicted position variance matches the squared errors of the prediction of the simulator's walkers
+    (recorded ETH/UCY trajectories) 2 to 8 s ahead, in the mobile, clutter and crowd families alike."""
     reacquire_velocity: Literal["gap", "zero"] = "gap"
     """The velocity a re-acquired lost track restarts with. "gap": observation-centric (OC-SORT), the mean
     velocity over the gap ``(z - p_seen) / (t - t_seen)`` from its last observed position p_seen [m] at
@@ -149,6 +153,7 @@ class TrackerConfig:
         require(
             self.lost_velocity_time is None or self.lost_velocity_time > 0, "lost_velocity_time", "must be > 0 or null"
         )
+        require(self.lost_speed_sigma > 0, "lost_speed_sigma", "must be > 0")
         require(self.coast_frames >= 1, "coast_frames", "must be >= 1")
         require(self.lost_diffusion > 0, "lost_diffusion", "must be > 0")
         require(

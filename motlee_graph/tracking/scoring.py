@@ -158,10 +158,8 @@ class TrackScorer:
         return float(self.hit_scores(log_likelihoods(innovation, total))[0])
 
     def decisions(self, bank: TrackBank) -> tuple[np.ndarray, np.ndarray]:
-        """The (n,) rows the sequential test confirms and drops; the confirmed new tracks count as births."""
-        confirm, drop = bank.scores >= self.confirm_at, bank.scores <= self.drop_at
-        self.statistics.born(int((confirm & ~bank.established).sum()))
-        return confirm, drop
+        """The (n,) rows the sequential test confirms and drops."""
+        return bank.scores >= self.confirm_at, bank.scores <= self.drop_at
 
     def update(self, bank: TrackBank, frame, rows: np.ndarray) -> None:
         """Add this frame's evidence to the scores of ``rows`` (bool, unconfirmed live tracks not restarted this

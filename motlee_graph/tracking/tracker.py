@@ -76,7 +76,7 @@ class KCFTracker:
         self.object_class = object_class
         self.predictor = predictor or ConstantVelocity(cfg.acceleration_noise)
         theta = cfg.lost_velocity_time
-        self.lost_predictor = None if theta is None else DecayingVelocity(theta, cfg.initial_speed_sigma)
+        self.lost_predictor = None if theta is None else DecayingVelocity(theta, cfg.lost_speed_sigma)
         self.scorer = TrackScorer(cfg)
         self.sensing = OwnDetections(object_class, cfg.own_pose_uncertainty, cfg.pose_uncertainty_horizon)
         self.bank = TrackBank()
@@ -319,14 +319,13 @@ class KCFTracker:
         decided = self.scorer.decisions(bank) if cfg.confirmation == "score" else None
         unproven = ~bank.established
         keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
-        born = unproven & bank.established & keep
-        if cfg.reidentify_by == "likelihood_ratio" and born.any():  # deferred re-identification
-            lost, gate, sigma = (
-                np.flatnonzero(self.lost() & keep),
-                self._gate(cfg.gate_probability),
-                cfg.initial_speed_sigma,
-            )
-            keep &= ~resume_identities(bank, self.mapper, np.flatnonzero(born), lost, gate, self.scorer, sigma)
+        born = np.flatnonzero(unproven & bank.established & keep)
+        if cfg.reidentify_by == "likelihood_ratio" and len(born):  # deferred re-identification
+            lost, gate = np.flatnonzero(self.lost() & keep), self._gate(cfg.gate_probability)
+            resumed = resume_identities(bank, self.mapper, born, lost, gate, self.scorer, cfg.initial_speed_sigma)
+            keep &= ~resumed
+            born = born[: len(born) - int(resumed.sum())]
+        self.scorer.statistics.born(len(born))  # the new targets: tracks confirmed that are no lost track's return
         if not keep.all():
             bank.keep(keep)
             frame.keep(keep)

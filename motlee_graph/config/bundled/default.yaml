@@ -17,6 +17,7 @@ tracker:
   score_memory_frames: 300.0
   reidentify_by: likelihood_ratio
   lost_velocity_time: 3.0
+  lost_speed_sigma: 0.75
   reacquire_velocity: gap
   coast_frames: 10
   lost_diffusion: 1.0
