@@ -67,7 +67,6 @@ class FrameState:
         self.stamp = stamp
         self.detections = detections
         self.unassigned: list[int] = []
-        self.returning = np.zeros(len(detections.points))  # [1/m^2] lost tracks' return density per detection
         self.prior_staleness = prior_staleness
         for name, values in _rows(n_tracks).items():
             setattr(self, name, values)

@@ -43,9 +43,11 @@ class TrackInitiator:
         self.acceleration_noise = config.acceleration_noise
         self.next_number = 0
 
-    def start(self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float, score=0.0) -> None:
-        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each, track scores
-        ``score`` (a float or (n,))."""
+    def start(
+        self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float, score: float = 0.0
+    ) -> None:
+        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each, track score
+        ``score``."""
         n = len(points)
         states = np.zeros((n, 4))
         states[:, :2] = points

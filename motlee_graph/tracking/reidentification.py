@@ -51,17 +51,14 @@ def match_detections(
     gate: float,
     by_likelihood: bool,
     scorer: TrackScorer | None,
-) -> tuple[list[tuple[int, int, int]], list[int], np.ndarray]:
+) -> tuple[list[tuple[int, int, int]], list[int]]:
     """This robot's detections (M, 2) with covariances (M, 2, 2) against the bank's tracks, in a matching
     cascade (:func:`~motlee_graph.tracking.association.assign_cascade`): tracks observed last frame, then
     coasting ones, then the ``lost`` ones (re-identification). Squared Mahalanobis distances favour uncertain
     tracks, so in one joint assignment a coasting track could take the measurement of a well-tracked object
     next to it (ranking by likelihood, ``by_likelihood``, tempers it too). With a ``scorer``, a lost track is
     re-acquired only by likelihood ratio and unambiguously (module docstring). Returns ``(detection, row,
-    stage)`` triples, the detections left and, per detection (M,), the density [1/m^2] of the lost tracks'
-    returns there, ``sum_t P_D N(z; H x_t^+, S_t)`` over the lost tracks in the gate (0 without a scorer):
-    with it a track started at a detection an ambiguous return left begins with the odds of a target.
-    """
+    stage)`` triples and the detections left."""
     live = ~lost
     fresh = live & (bank.staleness == 0)
     stages = [(np.flatnonzero(fresh), by_likelihood), (np.flatnonzero(live & ~fresh), by_likelihood)]
@@ -70,11 +67,11 @@ def match_detections(
     total = bank.total_covariances()[:, :2, :2]
     pairs, unassigned = assign_cascade(points, covariances, bank.states[:, :2], total, stages, gate)
     returns = [(m, t) for m, t, stage in pairs if stage == 2]
-    if scorer is None or not len(lost_rows) or not (returns or unassigned):
-        return pairs, unassigned, np.zeros(len(points))
+    if scorer is None or not returns:
+        return pairs, unassigned
     stats = scorer.statistics
     index = {int(row): i for i, row in enumerate(lost_rows)}
-    keep, returning = unambiguous_returns(
+    keep = unambiguous_returns(
         points,
         covariances,
         bank.states[lost_rows, :2],
@@ -85,7 +82,7 @@ def match_detections(
         stats.clutter_density + stats.birth_density,
     )
     dropped = {m for (m, _), kept in zip(returns, keep, strict=True) if not kept}
-    return [p for p in pairs if p[0] not in dropped], sorted([*unassigned, *dropped]), returning
+    return [p for p in pairs if p[0] not in dropped], sorted([*unassigned, *dropped])
 
 
 def unambiguous_returns(
@@ -97,14 +94,16 @@ def unambiguous_returns(
     gate: float,
     detection_probability: float,
     alternative_density: float,
-) -> tuple[list[bool], np.ndarray]:
+) -> list[bool]:
     """Whether each (detection, lost track) pair of ``pairs`` is unambiguous (module docstring): detections
     (M, 2) with covariances (M, 2, 2), the lost tracks' predicted positions (L, 2) and covariances (L, 2, 2),
     every lost track within the chi-square ``gate`` of the detection a competitor; ``alternative_density`` is
-    beta_FA + beta_NT [1/m^2]. Also returns (M,) ``sum_t P_D N(z; H x_t^+, S_t)`` over those lost tracks."""
+    beta_FA + beta_NT [1/m^2]."""
+    if not pairs:
+        return []
     rows, cols = candidate_pairs(points, covariances, positions, position_covariances, gate)
     log_p = np.log(detection_probability)
-    chosen = np.array(pairs, dtype=np.int64).reshape(-1, 2)
+    chosen = np.array(pairs, dtype=np.int64)
     # the chosen pairs are in the gate by construction; add them in case rounding kept one out
     rows, cols = np.concatenate([rows, chosen[:, 0]]), np.concatenate([cols, chosen[:, 1]])
     key = np.unique(rows * (len(positions) + 1) + cols, return_index=True)[1]  # each pair once
@@ -118,8 +117,7 @@ def unambiguous_returns(
     rows, cols, log_w = rows[inside], cols[inside], log_w[inside]
     wins = _posterior_wins(log_w, rows, np.full(len(points), np.log(alternative_density)))
     won = set(zip(rows[wins].tolist(), cols[wins].tolist(), strict=True))
-    returning = np.bincount(rows, weights=np.exp(log_w), minlength=len(points))
-    return [(int(m), int(t)) in won for m, t in pairs], returning
+    return [(int(m), int(t)) in won for m, t in pairs]
 
 
 def deferred_returns(

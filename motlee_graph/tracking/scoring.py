@@ -4,9 +4,8 @@ density and the detection probability estimated online from this robot's own ass
 
 Score of a track, in the robot's local frame (positions [m], densities [1/m^2]):
 
-* it starts at a detection that explains no track with ``L = ln((beta_NT + r) / beta_FA)``, the prior odds
-  of a target against a false alarm: densities of new targets and of false alarms per frame, and r that of
-  the returns of lost tracks there which the detection did not re-acquire (ambiguous ones);
+* it starts at a detection that explains no track with ``L = ln(beta_NT / beta_FA)``, the prior odds of a
+  new target against a false alarm (densities of new targets and of false alarms per frame);
 * a lost track re-acquired at a measurement z starts again at ``L = ln(P_D N(z; H x, S) / beta_FA)``, the
   likelihood ratio of its return against a false alarm;
 * each later frame adds ``ln(P_D N(z; H x^+, S) / beta_FA)`` when some robot observed it, z the team's
@@ -121,12 +120,10 @@ class TrackScorer:
         self.confirm_at = math.log((1.0 - beta) / alpha)
         self.drop_at = math.log(beta / (1.0 - alpha))
 
-    def start_scores(self, returning: np.ndarray) -> np.ndarray:
-        """``ln((beta_NT + r) / beta_FA)``: the scores of tracks started at detections where the lost tracks'
-        returns have the density ``r`` [1/m^2] (:func:`.reidentification.match_detections`): the odds of a
-        target, new or returning, against a false alarm."""
+    def start_score(self) -> float:
+        """``ln(beta_NT / beta_FA)``: the score of a track started at a detection."""
         s = self.statistics
-        return np.log((s.birth_density + returning) / s.clutter_density)
+        return math.log(s.birth_density / s.clutter_density)
 
     def hit_scores(self, log_likelihood: np.ndarray) -> np.ndarray:
         """``ln(P_D N / beta_FA)`` for measurements of log-likelihood ``ln N`` under their tracks."""

@@ -159,9 +159,7 @@ class KCFTracker:
         cfg = self.config
         scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
         gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
-        pairs, frame.unassigned, frame.returning = match_detections(
-            bank, own.points, own.covariances, lost, gate, by_likelihood, scorer
-        )
+        pairs, frame.unassigned = match_detections(bank, own.points, own.covariances, lost, gate, by_likelihood, scorer)
         self.scorer.count_association(bank, lost, pairs, len(own))
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
@@ -334,8 +332,7 @@ class KCFTracker:
         bank.own_seen[: len(frame.own_observed)] = frame.own_observed
         if frame.unassigned:
             own, new = frame.detections, frame.unassigned
-            scores = self.scorer.start_scores(frame.returning[new])
-            self.initiator.start(bank, own.points[new], own.covariances[new], frame.stamp, scores)
+            self.initiator.start(bank, own.points[new], own.covariances[new], frame.stamp, self.scorer.start_score())
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
