@@ -69,6 +69,7 @@ class DetectorStatistics:
         self._births = _PRIOR_FRAMES * _PRIOR_BIRTHS
         self._sectors = np.zeros(_BEARING_BINS, dtype=bool)
         self._range = 0.0
+        self._area = _MIN_AREA  # cached: the properties below are read several times a frame
 
     def sense(self, body_points: np.ndarray) -> None:
         """Grow the sensing region with this frame's detections (M, 2) in the body frame [m]."""
@@ -78,6 +79,8 @@ class DetectorStatistics:
         bins = np.floor((bearings + math.pi) / (2.0 * math.pi) * _BEARING_BINS).astype(int) % _BEARING_BINS
         self._sectors[bins] = True
         self._range = max(self._range, float(np.max(np.hypot(body_points[:, 0], body_points[:, 1]))))
+        sector = 2.0 * math.pi / _BEARING_BINS
+        self._area = max(0.5 * sector * int(self._sectors.sum()) * self._range**2, _MIN_AREA)
 
     def count(self, trials: int, detected: int, clutter: int) -> None:
         """One frame's counts: ``detected`` of ``trials`` tracks measured again, ``clutter`` detections that
@@ -95,20 +98,19 @@ class DetectorStatistics:
 
     @property
     def area(self) -> float:
-        sector = 2.0 * math.pi / _BEARING_BINS
-        return max(0.5 * sector * int(self._sectors.sum()) * self._range**2, _MIN_AREA)
+        return self._area
 
     @property
     def detection_probability(self) -> float:
-        return float(np.clip(self._detected / self._trials, 0.05, 0.99))
+        return min(max(self._detected / self._trials, 0.05), 0.99)
 
     @property
     def clutter_density(self) -> float:
-        return max(self._clutter / self._frames, 1e-3) / self.area
+        return max(self._clutter / self._frames, 1e-3) / self._area
 
     @property
     def birth_density(self) -> float:
-        return max(self._births / self._frames, 1e-4) / self.area
+        return max(self._births / self._frames, 1e-4) / self._area
 
 
 class TrackScorer:
@@ -136,9 +138,11 @@ class TrackScorer:
         s = self.statistics
         return 2.0 * (math.log(s.detection_probability / (s.clutter_density + s.birth_density)) - _LOG_2PI)
 
-    def sense(self, body_points: np.ndarray) -> None:
-        """This frame's detections (M, 2) in the body frame [m] (the sensing region's area)."""
-        self.statistics.sense(body_points)
+    def sense(self, detections, object_class: str) -> None:
+        """This frame's ``detections`` (Detection, body frame) of ``object_class``: the sensing region's area."""
+        points = [d.position for d in detections if d.class_name == object_class]
+        if points:
+            self.statistics.sense(np.array(points))
 
     def count_association(self, bank: TrackBank, lost: np.ndarray, pairs, detections: int) -> None:
         """Count this frame's association ``pairs`` ((detection, track row, stage) triples) of ``detections``
@@ -165,6 +169,8 @@ class TrackScorer:
         """Add this frame's evidence to the scores of ``rows`` (bool, unconfirmed live tracks not restarted this
         frame), with the prior states of ``bank`` and the frame's KCF sums (a FrameState): an observed row's
         measurement is the team's, ``z = W^-1 w`` with ``R = W^-1``."""
+        if not rows.any():
+            return
         hit = rows & frame.observed
         if hit.any():
             covariance = solve_2x2_inverse(frame.info_matrices[hit])

@@ -155,7 +155,7 @@ class KCFTracker:
         predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion, self.lost_predictor)
         own = self.sensing(stamp, odometry_pose, odometry_covariance, detections)
         self._frame = frame = FrameState(stamp, len(bank), own, bank.staleness.copy())
-        self.scorer.sense(np.array([d.position for d in detections if d.class_name == self.object_class]))
+        self.scorer.sense(detections, self.object_class)
         cfg = self.config
         scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
         gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
