@@ -53,6 +53,7 @@ def test_a_gap_ages_a_track_by_the_frames_it_stands_for(gap, expected):
     for k in range(20):
         frame(tracker, k * DT, [[0.1 * k, 0.0]])
     (track_id,) = tracker.bank.ids
+    velocity = tracker.bank.states[0, 2:].copy()
     frame(tracker, 19 * DT + gap, [])
     states = {"confirmed": bool(tracker.bank.confirmed.any()), "lost": bool(tracker.lost().any())}
     if expected == "deleted":
@@ -60,8 +61,10 @@ def test_a_gap_ages_a_track_by_the_frames_it_stands_for(gap, expected):
     else:
         assert tracker.bank.ids == [track_id]
         assert states[expected]
-        if expected == "lost":  # coasting with a velocity over 2 s would have put it 2 m on
-            np.testing.assert_array_equal(tracker.bank.states[0, 2:], 0.0)
+        if expected == "lost":  # not coasting at full speed across the gap, which would have put it 2 m on:
+            # the lost track's velocity decays over the gap (time constant lost_velocity_time)
+            decay = np.exp(-gap / cfg.lost_velocity_time)
+            np.testing.assert_allclose(tracker.bank.states[0, 2:], velocity * decay, rtol=1e-9, atol=1e-12)
     covariances = tracker.bank.covariances
     assert np.isfinite(covariances).all() and (np.linalg.eigvalsh(covariances) > 0).all()
 
