@@ -5,7 +5,8 @@ Phase 1, :meth:`KCFTracker.begin_frame` (local, before talking to anyone):
     robot's detections into its local frame (head to tail); associate them with the tracks by global
     nearest neighbour, ranked by likelihood (``d^2 + ln det S``) inside a chi-square gate on the squared
     Mahalanobis distance d^2, in a cascade: tracks observed in the previous frame, then coasting tracks,
-    then, for what is left, lost tracks (re-identification).
+    then, for what is left, lost tracks (re-identification, by likelihood ratio and only where unambiguous;
+    :mod:`.reidentification`; lost tracks move by a decaying velocity, :mod:`.motion`).
 Then :meth:`KCFTracker.exchange_for` builds, for each neighbour j, the message ``(x^+, u, U, id)`` in j's
 frame (tail to tail with the current estimate of T_i^j and Sigma_i^j). Sigma_i^j enters either as white
 noise on each measurement (the paper's eqs. 2-3) or as a bias, one error common to all of them, that
@@ -17,10 +18,12 @@ Phase 2, :meth:`KCFTracker.fuse` (with every neighbour's message of this frame):
     KCF update with the consensus term, and manage tracks.
 
 Track management (distributed, after Casao et al., ICRA 2021): tentative tracks start at detections that
-explain no track (:mod:`.initiation`); they are confirmed, coast, are lost (kept for re-identification),
-deleted and merged by :mod:`.management`; ids are team-wide (:mod:`.mapping`); a neighbour's rows that the
-fusion leaves out may be *shown* for the frame as provisional tracks, never held (:mod:`.reporting`). The
-frame's working state is :mod:`.frame`; the messages are built and read by :mod:`.exchange`.
+explain no track (:mod:`.initiation`); they are confirmed (by their likelihood-ratio score, :mod:`.scoring`),
+coast, are lost (kept for re-identification, restarted on return with the velocity over the gap,
+:mod:`.identity`), deleted and merged by :mod:`.management`; ids are team-wide (:mod:`.mapping`); a
+neighbour's rows that the fusion leaves out may be *shown* for the frame as provisional tracks, never held
+(:mod:`.reporting`). The frame's working state is :mod:`.frame`; the messages are built and read by
+:mod:`.exchange`.
 """
 
 from __future__ import annotations
