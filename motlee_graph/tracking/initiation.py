@@ -5,7 +5,8 @@
 * :meth:`TrackInitiator.adopt`: a local copy of a neighbour's confirmed track (its state and covariance
   already in this robot's frame), under the neighbour's team-wide id;
 * :meth:`TrackInitiator.reacquire`: a lost track that a measurement explains restarts there, keeps its id and
-  must be confirmed again; its state before is kept, to be restored if that never happens.
+  must be confirmed again; its state before is kept, to be restored if that never happens. Its velocity is
+  the one over the gap (observation-centric, :mod:`.identity`) or zero.
 
 A track that starts at a measurement z with covariance R [m^2] has the state ``(z, 0, 0)`` [m, m/s] and the
 covariance ``blkdiag(R, sigma_v^2 I)``, sigma_v = ``initial_speed_sigma`` [m/s].
@@ -18,6 +19,7 @@ import numpy as np
 from ..config import TrackerConfig
 from ..transport.messages import TrackExchange
 from .bank import TrackBank
+from .identity import gap_restart
 
 __all__ = ["TrackInitiator", "initial_covariance"]
 
@@ -35,12 +37,17 @@ class TrackInitiator:
 
     def __init__(self, id_prefix: str, config: TrackerConfig):
         self.id_prefix = id_prefix
-        self.confirm_hits = config.confirm_hits
+        self.confirm_hits = config.confirm_hits if config.confirmation == "hits" else 2**31
         self.speed_sigma = config.initial_speed_sigma
+        self.gap_velocity = config.reacquire_velocity == "gap"
+        self.acceleration_noise = config.acceleration_noise
         self.next_number = 0
 
-    def start(self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float) -> None:
-        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each."""
+    def start(
+        self, bank: TrackBank, points: np.ndarray, covariances: np.ndarray, stamp: float, score: float = 0.0
+    ) -> None:
+        """Tentative tracks at (n, 2) ``points`` with (n, 2, 2) ``covariances``, one hit each, track score
+        ``score``."""
         n = len(points)
         states = np.zeros((n, 4))
         states[:, :2] = points
@@ -57,6 +64,7 @@ class TrackInitiator:
             confirmed=confirmed,
             established=confirmed,
             created=stamp,
+            scores=score,
         )
 
     @staticmethod
@@ -71,20 +79,31 @@ class TrackInitiator:
             confirmed=np.array([True]),
             established=np.array([True]),
             created=stamp,
+            own_seen=False,
         )
         return int(local_row)
 
-    def reacquire(self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
-        """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2): id kept, to be confirmed again,
-        its alignment-error sensitivity cleared; the state before is backed up (once)."""
+    def reacquire(
+        self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray, stamp: float | None = None
+    ) -> None:
+        """Restart lost row ``row`` at ``point`` (2,) with ``covariance`` (2, 2) at ``stamp`` [s]: id kept, to be
+        confirmed again, its alignment-error sensitivity cleared; the state before is backed up (once). With
+        ``reacquire_velocity`` "gap" and a ``stamp`` the velocity is the one over the gap
+        (:func:`.identity.gap_restart`), else zero."""
+        restart = None
+        if self.gap_velocity and stamp is not None:
+            restart = gap_restart(bank, row, point, covariance, stamp, self.acceleration_noise, self.speed_sigma)
         if not bank.has_backup[row]:
             bank.backup_states[row] = bank.states[row]
             bank.backup_covariances[row] = bank.covariances[row]
             bank.backup_bias_sensitivity[row] = bank.bias_sensitivity[row]
             bank.has_backup[row] = True
         bank.bias_sensitivity[row] = 0.0
-        bank.states[row] = [point[0], point[1], 0.0, 0.0]
-        bank.covariances[row] = initial_covariance(covariance, self.speed_sigma)
+        if restart is None:
+            bank.states[row] = [point[0], point[1], 0.0, 0.0]
+            bank.covariances[row] = initial_covariance(covariance, self.speed_sigma)
+        else:
+            bank.states[row], bank.covariances[row] = restart
         bank.hits[row] = 0
         bank.confirmed[row] = False
         bank.staleness[row] = 0

@@ -5,7 +5,8 @@ Phase 1, :meth:`KCFTracker.begin_frame` (local, before talking to anyone):
     robot's detections into its local frame (head to tail); associate them with the tracks by global
     nearest neighbour, ranked by likelihood (``d^2 + ln det S``) inside a chi-square gate on the squared
     Mahalanobis distance d^2, in a cascade: tracks observed in the previous frame, then coasting tracks,
-    then, for what is left, lost tracks (re-identification).
+    then, for what is left, lost tracks (re-identification, by likelihood ratio and only where unambiguous;
+    :mod:`.reidentification`; lost tracks move by a decaying velocity, :mod:`.motion`).
 Then :meth:`KCFTracker.exchange_for` builds, for each neighbour j, the message ``(x^+, u, U, id)`` in j's
 frame (tail to tail with the current estimate of T_i^j and Sigma_i^j). Sigma_i^j enters either as white
 noise on each measurement (the paper's eqs. 2-3) or as a bias, one error common to all of them, that
@@ -17,10 +18,12 @@ Phase 2, :meth:`KCFTracker.fuse` (with every neighbour's message of this frame):
     KCF update with the consensus term, and manage tracks.
 
 Track management (distributed, after Casao et al., ICRA 2021): tentative tracks start at detections that
-explain no track (:mod:`.initiation`); they are confirmed, coast, are lost (kept for re-identification),
-deleted and merged by :mod:`.management`; ids are team-wide (:mod:`.mapping`); a neighbour's rows that the
-fusion leaves out may be *shown* for the frame as provisional tracks, never held (:mod:`.reporting`). The
-frame's working state is :mod:`.frame`; the messages are built and read by :mod:`.exchange`.
+explain no track (:mod:`.initiation`); they are confirmed (by their likelihood-ratio score, :mod:`.scoring`),
+coast, are lost (kept for re-identification, restarted on return with the velocity over the gap,
+:mod:`.identity`), deleted and merged by :mod:`.management`; ids are team-wide (:mod:`.mapping`); a
+neighbour's rows that the fusion leaves out may be *shown* for the frame as provisional tracks, never held
+(:mod:`.reporting`). The frame's working state is :mod:`.frame`; the messages are built and read by
+:mod:`.exchange`.
 """
 
 from __future__ import annotations
@@ -35,17 +38,20 @@ from ..config import TrackerConfig
 from ..io.messages import Detection, Pose, Track
 from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
-from .association import assign_cascade, assign_gated, chi2_gate
+from .association import assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
 from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
 from .frame import FrameState
+from .identity import remember_seen
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
 from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, skip_frames
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
-from .motion import ConstantVelocity, predict_tracks
+from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
+from .reidentification import match_detections, resume_identities
 from .reporting import provisional_tracks, reported_rows, reported_tracks
+from .scoring import TrackScorer
 
 __all__ = ["DynamicCorrespondence", "KCFTracker"]
 
@@ -72,6 +78,9 @@ class KCFTracker:
         self.config = cfg = config or TrackerConfig()
         self.object_class = object_class
         self.predictor = predictor or ConstantVelocity(cfg.acceleration_noise)
+        theta = cfg.lost_velocity_time
+        self.lost_predictor = None if theta is None else DecayingVelocity(theta, cfg.lost_speed_sigma)
+        self.scorer = TrackScorer(cfg)
         self.sensing = OwnDetections(object_class, cfg.own_pose_uncertainty, cfg.pose_uncertainty_horizon)
         self.bank = TrackBank()
         self.mapper = TrackMapper(cfg)
@@ -146,35 +155,24 @@ class KCFTracker:
             self.bank.keep(~skip_frames(self.bank, missed, self.config))
             self.mapper.keep_only(set(self.bank.ids))
         bank, lost = self.bank, self.lost()
-        predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion)
+        predict_tracks(bank, self.predictor, dt, lost, self.config.lost_diffusion, self.lost_predictor)
         own = self.sensing(stamp, odometry_pose, odometry_covariance, detections)
         self._frame = frame = FrameState(stamp, len(bank), own, bank.staleness.copy())
-        if not len(own):
-            return
-        # Matching cascade: tracks observed last frame, then coasting ones, then lost ones: squared Mahalanobis
-        # distances favour uncertain tracks, so in one joint assignment a coasting track could take the
-        # measurement of a well-tracked object next to it (ranking by likelihood tempers it too).
-        live = ~lost
-        fresh = live & (bank.staleness == 0)
-        likelihood = self.config.association_cost == "likelihood"
-        stages = [(np.flatnonzero(fresh), likelihood), (np.flatnonzero(live & ~fresh), likelihood)]
-        stages.append((np.flatnonzero(lost), True))
-        total = bank.total_covariances()
-        pairs, frame.unassigned = assign_cascade(
-            own.points,
-            own.covariances,
-            bank.states[:, :2],
-            total[:, :2, :2],
-            stages,
-            self._gate(self.config.gate_probability),
-        )
+        self.scorer.sense(detections, self.object_class)
+        cfg = self.config
+        scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
+        gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
+        pairs, frame.unassigned = match_detections(bank, own.points, own.covariances, lost, gate, by_likelihood, scorer)
+        self.scorer.count_association(bank, lost, pairs, len(own))
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
             if stage == 2:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
 
     def _reacquire(self, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
-        self.initiator.reacquire(self.bank, row, point, covariance)
+        """Restart lost ``row`` at a measurement, scored by its return's likelihood ratio (:mod:`.scoring`)."""
+        self.bank.scores[row] = self.scorer.return_score(self.bank, row, point, covariance)
+        self.initiator.reacquire(self.bank, row, point, covariance, self._frame.stamp)
         self._frame.restarted(row)
 
     def exchange_for(
@@ -229,6 +227,7 @@ class KCFTracker:
         if intake.adopted and frame.unassigned:
             self._associate_leftovers(np.array(intake.adopted))
         self._received = intake.sightings()
+        self.scorer.update(bank, frame, ~bank.confirmed & ~self.lost() & ~frame.reinitialised)
         self._update(intake)
         self._co_observed = intake.co_observations(bank, self._frame)
         self._manage()
@@ -315,17 +314,28 @@ class KCFTracker:
                 bank.bias_sensitivity, bank.covariances, frame.info_matrices, weighted
             )
         bank.updated_variance[frame.observed] = position_variance(bank.covariances[frame.observed])
+        remember_seen(bank, frame.observed, frame.stamp)
 
     def _manage(self) -> None:
         """Confirm, lose and delete; start tracks from the detections left over; merge duplicates."""
-        bank, frame = self.bank, self._frame
-        dead = count_frame(bank, frame.observed, frame.neighbor_staleness, self.config)
-        if dead.any():
-            bank.keep(~dead)
-            frame.keep(~dead)
+        bank, frame, cfg = self.bank, self._frame, self.config
+        decided = self.scorer.decisions(bank) if cfg.confirmation == "score" else None
+        unproven = ~bank.established
+        keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
+        born = np.flatnonzero(unproven & bank.established & keep)
+        if cfg.reidentify_by == "likelihood_ratio" and len(born):  # deferred re-identification
+            lost, gate = np.flatnonzero(self.lost() & keep), self._gate(cfg.gate_probability)
+            resumed = resume_identities(bank, self.mapper, born, lost, gate, self.scorer, cfg.initial_speed_sigma)
+            keep &= ~resumed
+            born = born[: len(born) - int(resumed.sum())]
+        self.scorer.statistics.born(len(born))  # the new targets: tracks confirmed that are no lost track's return
+        if not keep.all():
+            bank.keep(keep)
+            frame.keep(keep)
+        bank.own_seen[: len(frame.own_observed)] = frame.own_observed
         if frame.unassigned:
-            own = frame.detections
-            self.initiator.start(bank, own.points[frame.unassigned], own.covariances[frame.unassigned], frame.stamp)
+            own, new = frame.detections, frame.unassigned
+            self.initiator.start(bank, own.points[new], own.covariances[new], frame.stamp, self.scorer.start_score())
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
