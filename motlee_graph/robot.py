@@ -28,6 +28,7 @@ from .io.messages import Detections, FrameAlignment, Odometry, Pose, Scenario, T
 from .mapping import LandmarkMap
 from .tracking import KCFTracker
 from .transport.messages import Hello, MapShare, TrackExchange
+from .transport.validation import message_problem
 from .types import AlignerInput, Sightings
 
 __all__ = ["FrameOutput", "MessageRejected", "Robot"]
@@ -122,8 +123,7 @@ class Robot:
                 e.tracker_covariance,
                 odometry.pose,
                 coupled=e.coupled,
-                coupling_sigma=e.coupling_sigma,
-                alignment_error=e.alignment_error,
+                smoothed=e.smoothed,
             )
             for n, e in estimates.items()
         ]
@@ -160,6 +160,9 @@ class Robot:
             raise MessageRejected(
                 f"unknown sender: {sender!r} is not a neighbour of {self.name} ({list(self.neighbors)})"
             )
+        problem = message_problem(message)
+        if problem is not None:
+            raise MessageRejected(f"bad values: {type(message).__name__} from {sender}: {problem}")
         if isinstance(message, Hello):
             self.tracker.mappings = {k: v for k, v in self.tracker.mappings.items() if k[0] != sender}
             self._share_now = True
