@@ -153,7 +153,7 @@ class GraphAligner(Aligner):
             if not self.config.correspondences.use_static or not self.smoother.started:
                 return
             pairs = self.landmarks.update(stamp, own, share.landmarks)
-            if pairs is not None:  # both maps hold two landmarks or more
+            if pairs is not None and self.trust.located:  # both maps hold two landmarks or more
                 self.trust.validate_with_maps()
                 for pair in pairs:
                     self.stats.static_factors += self.smoother.add(pair)

@@ -22,6 +22,13 @@ one smoother state. The state machine:
   **uncontested** (``couple_before_validation``, a check has run). **Provisional** (the tracker may show the
   neighbour's unfused tracks): an ``initial_alignment``, at most one check so far, no candidate, and the
   startup search did not find the prior contradicted.
+* **Located**: the estimate has a place to start from: an ``initial_alignment``, or a relocalisation. Without
+  an initial alignment the estimate starts at the identity with the unknown prior (metres and tens of degrees
+  wide), and until the first relocalisation nothing local may move it: not the registered detection pairs
+  (under such a prior any lone pair is "unambiguous"), not ICP between the landmark maps (seeded at the
+  identity it locks onto whichever cones lie near), not the map validation (a few cones agree somewhere by
+  chance), not the tracker's pairs. Only the association-free search over the concurrent detections places it;
+  meanwhile it is not trusted and the tracker fuses nothing of the neighbour's.
 """
 
 from __future__ import annotations
@@ -71,6 +78,13 @@ class AlignmentTrust:
         self._last_check = -(10**9)
         self._last_search = -(10**9)
         self._prior_contradicted = False
+        self._located = prior_known
+
+    @property
+    def located(self) -> bool:
+        """Whether the estimate has a place to start from: an ``initial_alignment`` or a relocalisation (see the
+        module docstring); until then only the relocalisation search may move it."""
+        return self._located
 
     @property
     def validated(self) -> bool:
@@ -86,7 +100,7 @@ class AlignmentTrust:
         """Whether the estimate is trusted enough for correspondences that come from the tracker's own
         associations; once it is, it stays so. Without a waiting candidate, a translation uncertainty below
         ``validation_sigma`` (or relocalisation off) validates it."""
-        if not self._validated and self._candidate is None:
+        if not self._validated and self._candidate is None and self._located:
             covariance = self._smoother.covariance
             sigma = math.sqrt(max(covariance[0, 0], covariance[1, 1]))
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
@@ -94,7 +108,7 @@ class AlignmentTrust:
 
     def trusted(self) -> bool:
         """Whether the tracker may couple its tracks through the estimate."""
-        return self._candidate is None and (self.is_validated() or self._uncontested())
+        return self._located and self._candidate is None and (self.is_validated() or self._uncontested())
 
     def provisional(self) -> bool:
         """Whether the tracker may report, unfused, the neighbour's tracks it does not fuse
@@ -120,8 +134,9 @@ class AlignmentTrust:
         return self.config.couple_before_validation and self._last_check >= 1 and self._candidate is None
 
     def validate_with_maps(self) -> None:
-        """Association-free evidence from the latest landmark maps: enough landmarks agree under the estimate."""
-        if not self._validated:
+        """Association-free evidence from the latest landmark maps: enough landmarks agree under the (located)
+        estimate."""
+        if not self._validated and self._located:
             agree = self._landmarks.agreement(self._smoother.transform, self.config.validation_map_distance)
             self._validated = agree >= self.config.validation_map_pairs
 
@@ -141,7 +156,7 @@ class AlignmentTrust:
         possible = candidates.possible
         if possible < cfg.relocalization_min_support:
             return
-        current_support = candidates.support(self._smoother.transform, cfg.relocalization_threshold)
+        current_support = self._support_now(candidates)
         if self._beyond_improvement(current_support, possible):
             return
         self._prior_contradicted = True
@@ -158,7 +173,7 @@ class AlignmentTrust:
         possible = candidates.possible
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
-        current_support = candidates.support(self._smoother.transform, cfg.relocalization_threshold)
+        current_support = self._support_now(candidates)
         if current_support >= cfg.validation_min_support:
             self._validated = True  # association-free evidence confirms the current estimate
         if self._beyond_improvement(current_support, possible):
@@ -190,8 +205,15 @@ class AlignmentTrust:
         )
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
-        self._validated = True
+        self._validated = self._located = True
         self._stats.relocalizations += 1
+
+    def _support_now(self, candidates) -> int:
+        """The current estimate's support over ``candidates``; none before it is located (the identity it
+        starts from is no hypothesis, and a candidate near it must not have to beat it)."""
+        if not self._located:
+            return 0
+        return candidates.support(self._smoother.transform, self.config.relocalization_threshold)
 
     def _beyond_improvement(self, current_support: int, possible: int) -> bool:
         """Whether no alignment could be much better supported than the current one: it explains
@@ -212,7 +234,7 @@ class AlignmentTrust:
             or best.simultaneous < cfg.relocalization_min_simultaneous
         ):
             return
-        if self._landmarks.maps is not None:
+        if self._located and self._landmarks.maps is not None:
             # the landmark maps, where there are any, must not disagree with the new alignment
             if self._landmarks.agreement(best.transform) < self._landmarks.agreement(self._smoother.transform):
                 return
@@ -230,7 +252,7 @@ class AlignmentTrust:
         threshold = cfg.relocalization_threshold
         fresh = self.window.pairs(after=since + 1e-9)
         fresh_support = concurrent_support(fresh, candidate.transform, threshold).support
-        fresh_current = concurrent_support(fresh, self._smoother.transform, threshold).support
+        fresh_current = concurrent_support(fresh, self._smoother.transform, threshold).support if self._located else 0
         if fresh_support < cfg.relocalization_confirm_support or fresh_support < (
             cfg.relocalization_ratio * fresh_current
         ):
