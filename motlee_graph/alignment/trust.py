@@ -137,8 +137,7 @@ class AlignmentTrust:
         """Association-free evidence from the latest landmark maps: enough landmarks agree under the (located)
         estimate."""
         if not self._validated and self._located:
-            agree = self._landmarks.agreement(self._smoother.transform, self.config.validation_map_distance)
-            self._validated = agree >= self.config.validation_map_pairs
+            self._validated = self._maps_agree(self._smoother.transform)
 
     # ------------------------------------------------------------------------------------------ relocalisation
 
@@ -228,17 +227,26 @@ class AlignmentTrust:
         the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
         cfg = self.config
         best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
-        if (
-            best is None
-            or best.support < max(cfg.relocalization_min_support, cfg.relocalization_ratio * current_support)
-            or best.simultaneous < cfg.relocalization_min_simultaneous
+        if best is None or best.support < max(
+            cfg.relocalization_min_support, cfg.relocalization_ratio * current_support
         ):
             return
+        if best.simultaneous < cfg.relocalization_min_simultaneous and not self._maps_agree(best.transform):
+            return  # one object's walk, and no landmarks to tell it from another object's
         if self._located and self._landmarks.maps is not None:
             # the landmark maps, where there are any, must not disagree with the new alignment
             if self._landmarks.agreement(best.transform) < self._landmarks.agreement(self._smoother.transform):
                 return
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
+
+    def _maps_agree(self, transform) -> bool:
+        """Whether ``validation_map_pairs`` landmarks of the latest maps are mutual nearest neighbours within
+        ``validation_map_distance`` under ``transform``: evidence independent of the detections, which stands in
+        for the simultaneous pairs (two objects at once) when only one object is seen by both robots."""
+        if self._landmarks.maps is None:
+            return False
+        agree = self._landmarks.agreement(transform, self.config.validation_map_distance)
+        return agree >= self.config.validation_map_pairs
 
     def _confirm_candidate(self, current_support: int, candidates) -> Hypothesis | None:
         """The pending candidate, refined on the whole window, if the concurrent detections that arrived
