@@ -79,6 +79,7 @@ class AlignmentTrust:
         self._last_search = -(10**9)
         self._prior_contradicted = False
         self._located = prior_known
+        self._contested = False  # the last search found a credible alternative (see _credible)
 
     @property
     def located(self) -> bool:
@@ -98,9 +99,10 @@ class AlignmentTrust:
 
     def is_validated(self) -> bool:
         """Whether the estimate is trusted enough for correspondences that come from the tracker's own
-        associations; once it is, it stays so. Without a waiting candidate, a translation uncertainty below
-        ``validation_sigma`` (or relocalisation off) validates it."""
-        if not self._validated and self._candidate is None and self._located:
+        associations; once it is, it stays so. Without a waiting candidate or a contest, a translation
+        uncertainty below ``validation_sigma`` (or relocalisation off) validates it: under a contested estimate
+        that uncertainty comes from pairs gated under the estimate itself, so it cannot vouch for it."""
+        if not self._validated and self._candidate is None and self._located and not self._contested:
             covariance = self._smoother.covariance
             sigma = math.sqrt(max(covariance[0, 0], covariance[1, 1]))
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
@@ -124,14 +126,20 @@ class AlignmentTrust:
         )
 
     def may_register(self) -> bool:
-        """Whether unassociated co-visible detections may be paired under the estimate: validated (or
-        ``register_before_validation``) and not contested by a waiting candidate."""
-        return (self.is_validated() or self.config.register_before_validation) and self._candidate is None
+        """Whether unassociated co-visible detections may be paired under the estimate: located, validated
+        (or ``register_before_validation`` and no contest) and no candidate waiting."""
+        if not self._located:
+            return False
+        if self.is_validated():
+            return self._candidate is None
+        return self.config.register_before_validation and self._candidate is None and not self._contested
 
     def _uncontested(self) -> bool:
         """Whether the tracker may already use the (unvalidated) prior: ``couple_before_validation`` is on,
-        a relocalisation check has run, and no better-supported alignment is waiting for confirmation."""
-        return self.config.couple_before_validation and self._last_check >= 1 and self._candidate is None
+        a relocalisation check has run, no better-supported alignment is waiting for confirmation, and the
+        last search found no credible alternative."""
+        waiting = self._candidate is not None or self._contested
+        return self.config.couple_before_validation and self._last_check >= 1 and not waiting
 
     def validate_with_maps(self) -> None:
         """Association-free evidence from the latest landmark maps: enough landmarks agree under the (located)
@@ -177,6 +185,7 @@ class AlignmentTrust:
             self._validated = True  # association-free evidence confirms the current estimate
         if self._beyond_improvement(current_support, possible):
             self._candidate = None  # the current estimate is supported, or nothing could be much better
+            self._contested = False
             return False
         best = self._confirm_candidate(current_support, candidates)
         if best is None:
@@ -205,6 +214,7 @@ class AlignmentTrust:
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = self._located = True
+        self._contested = False
         self._stats.relocalizations += 1
 
     def _support_now(self, candidates) -> int:
@@ -227,17 +237,34 @@ class AlignmentTrust:
         the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
         cfg = self.config
         best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
-        if best is None or best.support < max(
-            cfg.relocalization_min_support, cfg.relocalization_ratio * current_support
-        ):
+        self._contested = best is not None and self._credible(best, current_support, candidates)
+        if not self._contested or best.support < cfg.relocalization_min_support:
             return
         if best.simultaneous < cfg.relocalization_min_simultaneous and not self._maps_agree(best.transform):
             return  # one object's walk, and no landmarks to tell it from another object's
-        if self._located and self._landmarks.maps is not None:
-            # the landmark maps, where there are any, must not disagree with the new alignment
-            if self._landmarks.agreement(best.transform) < self._landmarks.agreement(self._smoother.transform):
-                return
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
+
+    def _credible(self, best: Hypothesis, current_support: int, candidates) -> bool:
+        """Whether ``best`` is a credible alternative to the current estimate over the window's ``candidates``.
+        It must explain at least ``validation_min_support`` pairs and ``relocalization_ratio`` times the
+        current support, and as many times the current estimate's simultaneous stamps (two or more pairs at
+        once; at least that ratio), unless the landmark maps agree with it: one object's walk can be laid onto
+        another's by many transforms, two objects at once or the cones tell them apart. The landmark maps,
+        where there are any, must not agree less with it than with the estimate. Short of a candidate, it
+        still contests the estimate: no registration under it and no validation by its own covariance, until
+        a check finds the estimate supported or a search finds no such alternative."""
+        cfg = self.config
+        ratio = cfg.relocalization_ratio
+        if best.support < max(cfg.validation_min_support, ratio * current_support):
+            return False
+        if not self._maps_agree(best.transform):
+            now = concurrent_support(candidates, self._smoother.transform, cfg.relocalization_threshold)
+            if best.simultaneous < ratio * max(now.simultaneous if self._located else 0, 1):
+                return False
+        if self._located and self._landmarks.maps is not None:
+            # the landmark maps must not disagree with the alternative
+            return self._landmarks.agreement(best.transform) >= self._landmarks.agreement(self._smoother.transform)
+        return True
 
     def _maps_agree(self, transform) -> bool:
         """Whether ``validation_map_pairs`` landmarks of the latest maps are mutual nearest neighbours within
