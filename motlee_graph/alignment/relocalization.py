@@ -10,14 +10,18 @@ same object. This module finds the T that makes the most such pairs agree, by RA
   (``| |a1 - a2| - |b1 - b2| | <= threshold``), fitted with Arun's method;
 * its support is, summed over the stamps, the number of mutual nearest-neighbour pairs between ``T A_t`` and
   ``B_t`` closer than ``threshold``;
-* the best hypothesis is refined by a least-squares fit (Arun) to its inliers.
+* the best hypothesis is refined by a least-squares fit (Arun) to its inliers;
+* its **runner-up** is the best-supported hypothesis of the same draws that pairs the winner's inliers
+  differently (moves one of them by more than twice the threshold), refined the same way: how ambiguous the
+  window is. Two people walking side by side seen by two robots facing each other are explained about as well
+  by the true alignment as by the one that swaps them (turned by 180 degrees).
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -51,6 +55,9 @@ class Hypothesis:
     support: int
     rms: float
     simultaneous: int = 0
+    runner_up: int = 0
+    """Support of the best distinct hypothesis of the search that found this one (see the module docstring),
+    0 if there was none or no search."""
 
 
 def inlier_pairs(frames: Frames, transform: gtsam.Pose2, threshold: float):
@@ -270,10 +277,48 @@ def ransac_concurrent(
     mid_a = 0.5 * (candidates.a[first] + candidates.a[second])
     mid_b = 0.5 * (candidates.b[first] + candidates.b[second])
     translations = mid_b - np.einsum("hij,hj->hi", rotations, mid_a)
-    best = int(np.argmax(candidates.supports(rotations, translations, threshold)))  # the first of the best
+    supports = candidates.supports(rotations, translations, threshold)
+    best = int(np.argmax(supports))  # the first of the best
     i, j = first[best], second[best]
     transform = weighted_arun(candidates.a[[i, j]], candidates.b[[i, j]])
-    return refine_on_inliers(candidates, transform, threshold)
+    winner = refine_on_inliers(candidates, transform, threshold)
+    return replace(winner, runner_up=_runner_up(candidates, winner, angle, translations, supports, threshold))
+
+
+_RUNNER_UP_TRIES = 3
+"""Distinct hypotheses refined, best first, until one stays distinct from the winner after refinement."""
+
+
+def _runner_up(
+    candidates: _Candidates,
+    winner: Hypothesis,
+    angles: np.ndarray,
+    translations: np.ndarray,
+    supports: np.ndarray,
+    threshold: float,
+) -> int:
+    """The support of the best hypothesis (angles (H,) [rad], translations (H, 2) [m], with their supports)
+    that moves one of ``winner``'s inliers by more than ``2 * threshold`` from where the winner puts it, after
+    refinement on its own inliers; 0 if none stays that far from the winner."""
+    inliers, _, _ = candidates.inliers(winner.transform, threshold)
+    if not len(inliers):
+        return 0
+    at_winner = transform_points(winner.transform, inliers)
+
+    def displacement(transform: gtsam.Pose2) -> float:
+        return float(np.linalg.norm(transform_points(transform, inliers) - at_winner, axis=1).max())
+
+    cos, sin = np.cos(angles), np.sin(angles)
+    x = np.outer(cos, inliers[:, 0]) - np.outer(sin, inliers[:, 1]) + translations[:, :1]
+    y = np.outer(sin, inliers[:, 0]) + np.outer(cos, inliers[:, 1]) + translations[:, 1:]
+    moved = np.hypot(x - at_winner[:, 0], y - at_winner[:, 1]).max(axis=1)  # (H,) largest displacement
+    distinct = np.flatnonzero(moved > 2.0 * threshold)
+    for index in distinct[np.argsort(-supports[distinct], kind="stable")][:_RUNNER_UP_TRIES]:
+        pose = gtsam.Pose2(translations[index, 0], translations[index, 1], angles[index])
+        refined = refine_on_inliers(candidates, pose, threshold)
+        if displacement(refined.transform) > 2.0 * threshold:
+            return refined.support
+    return 0
 
 
 def refine_on_inliers(frames: Frames | _Candidates, transform: gtsam.Pose2, threshold: float) -> Hypothesis:

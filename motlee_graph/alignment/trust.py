@@ -242,6 +242,8 @@ class AlignmentTrust:
             return
         if best.simultaneous < cfg.relocalization_min_simultaneous and not self._maps_agree(best.transform):
             return  # one object's walk, and no landmarks to tell it from another object's
+        if best.support < cfg.relocalization_ratio * best.runner_up:
+            return  # another alignment pairs the detections differently almost as well: wait for more
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
 
     def _credible(self, best: Hypothesis, current_support: int, candidates) -> bool:
