@@ -11,10 +11,11 @@ same object. This module finds the T that makes the most such pairs agree, by RA
 * its support is, summed over the stamps, the number of mutual nearest-neighbour pairs between ``T A_t`` and
   ``B_t`` closer than ``threshold``;
 * the best hypothesis is refined by a least-squares fit (Arun) to its inliers;
-* its **runner-up** is the best-supported hypothesis of the same draws that pairs the winner's inliers
-  differently (moves one of them by more than twice the threshold), refined the same way: how ambiguous the
-  window is. Two people walking side by side seen by two robots facing each other are explained about as well
-  by the true alignment as by the one that swaps them (turned by 180 degrees).
+* its **runner-up** is the support of the best hypothesis of the same draws on the pairs that are *not* the
+  winner's inliers, refined the same way: how well another alignment explains the window with other pairs,
+  i.e. how ambiguous the window is. Two people walking side by side, seen by two robots facing each other, are
+  explained about as well by the true alignment as by the one that swaps them (turned by 180 degrees); a
+  variant of the winner that explains part of the same pairs does not count.
 """
 
 from __future__ import annotations
@@ -55,9 +56,9 @@ class Hypothesis:
     support: int
     rms: float
     simultaneous: int = 0
-    runner_up: int = 0
-    """Support of the best distinct hypothesis of the search that found this one (see the module docstring),
-    0 if there was none or no search."""
+    runner_up: Hypothesis | None = None
+    """The best hypothesis of the search that found this one on the pairs other than its inliers (see the
+    module docstring); None if there were fewer than two such pairs, or no search."""
 
 
 def inlier_pairs(frames: Frames, transform: gtsam.Pose2, threshold: float):
@@ -151,11 +152,25 @@ class _Candidates:
             np.concatenate([self.b, later.b]),
         )
 
+    def without_rows(self, rows: np.ndarray) -> _Candidates:
+        """These pairs but ``rows`` (the points and stamps, and so ``possible``, stay as they are)."""
+        keep = np.ones(len(self.a), dtype=bool)
+        keep[rows] = False
+        return _Candidates(
+            self.n_a, self.n_b, self.a_id[keep], self.b_id[keep], self.stamp_id[keep], self.a[keep], self.b[keep]
+        )
+
     def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
         """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
         the lower index) and closer than ``threshold``, in stamp order, and the stamps with two or more."""
+        rows = self.inlier_rows(transform, threshold)
+        simultaneous = int(np.count_nonzero(np.bincount(self.stamp_id[rows]) >= 2)) if len(rows) else 0
+        return self.a[rows], self.b[rows], simultaneous
+
+    def inlier_rows(self, transform: gtsam.Pose2, threshold: float) -> np.ndarray:
+        """The rows of :meth:`inliers`' pairs."""
         if not len(self.a):
-            return np.zeros((0, 2)), np.zeros((0, 2)), 0
+            return np.zeros(0, dtype=int)
         distance = np.linalg.norm(transform_points(transform, self.a) - self.b, axis=1)
         nearest_of_a = np.zeros(len(self.a), dtype=bool)
         nearest_of_b = np.zeros(len(self.a), dtype=bool)
@@ -165,9 +180,7 @@ class _Candidates:
             first = np.ones(len(order), dtype=bool)
             first[1:] = ids[order[1:]] != ids[order[:-1]]
             nearest[order[first]] = True
-        rows = np.flatnonzero(nearest_of_a & nearest_of_b & (distance <= threshold))
-        simultaneous = int(np.count_nonzero(np.bincount(self.stamp_id[rows]) >= 2)) if len(rows) else 0
-        return self.a[rows], self.b[rows], simultaneous
+        return np.flatnonzero(nearest_of_a & nearest_of_b & (distance <= threshold))
 
     def support(self, transform: gtsam.Pose2, threshold: float) -> int:
         """Pairs agreeing within ``threshold``, each point counted once (min over the two sides)."""
@@ -282,43 +295,25 @@ def ransac_concurrent(
     i, j = first[best], second[best]
     transform = weighted_arun(candidates.a[[i, j]], candidates.b[[i, j]])
     winner = refine_on_inliers(candidates, transform, threshold)
-    return replace(winner, runner_up=_runner_up(candidates, winner, angle, translations, supports, threshold))
-
-
-_RUNNER_UP_TRIES = 3
-"""Distinct hypotheses refined, best first, until one stays distinct from the winner after refinement."""
+    return replace(winner, runner_up=_runner_up(candidates, winner, rotations, angle, translations, threshold))
 
 
 def _runner_up(
     candidates: _Candidates,
     winner: Hypothesis,
+    rotations: np.ndarray,
     angles: np.ndarray,
     translations: np.ndarray,
-    supports: np.ndarray,
     threshold: float,
-) -> int:
-    """The support of the best hypothesis (angles (H,) [rad], translations (H, 2) [m], with their supports)
-    that moves one of ``winner``'s inliers by more than ``2 * threshold`` from where the winner puts it, after
-    refinement on its own inliers; 0 if none stays that far from the winner."""
-    inliers, _, _ = candidates.inliers(winner.transform, threshold)
-    if not len(inliers):
-        return 0
-    at_winner = transform_points(winner.transform, inliers)
-
-    def displacement(transform: gtsam.Pose2) -> float:
-        return float(np.linalg.norm(transform_points(transform, inliers) - at_winner, axis=1).max())
-
-    cos, sin = np.cos(angles), np.sin(angles)
-    x = np.outer(cos, inliers[:, 0]) - np.outer(sin, inliers[:, 1]) + translations[:, :1]
-    y = np.outer(sin, inliers[:, 0]) + np.outer(cos, inliers[:, 1]) + translations[:, 1:]
-    moved = np.hypot(x - at_winner[:, 0], y - at_winner[:, 1]).max(axis=1)  # (H,) largest displacement
-    distinct = np.flatnonzero(moved > 2.0 * threshold)
-    for index in distinct[np.argsort(-supports[distinct], kind="stable")][:_RUNNER_UP_TRIES]:
-        pose = gtsam.Pose2(translations[index, 0], translations[index, 1], angles[index])
-        refined = refine_on_inliers(candidates, pose, threshold)
-        if displacement(refined.transform) > 2.0 * threshold:
-            return refined.support
-    return 0
+) -> Hypothesis | None:
+    """On the pairs other than ``winner``'s inliers, the best of the hypotheses ((H, 2, 2) rotations by angles
+    (H,) [rad], translations (H, 2) [m]) there, refined on its inliers; None with fewer than two such pairs."""
+    rest = candidates.without_rows(candidates.inlier_rows(winner.transform, threshold))
+    if len(rest.a) < 2:
+        return None
+    best = int(np.argmax(rest.supports(rotations, translations, threshold)))
+    pose = gtsam.Pose2(translations[best, 0], translations[best, 1], angles[best])
+    return refine_on_inliers(rest, pose, threshold)
 
 
 def refine_on_inliers(frames: Frames | _Candidates, transform: gtsam.Pose2, threshold: float) -> Hypothesis:

@@ -240,10 +240,12 @@ class AlignmentTrust:
         self._contested = best is not None and self._credible(best, current_support, candidates)
         if not self._contested or best.support < cfg.relocalization_min_support:
             return
-        if best.simultaneous < cfg.relocalization_min_simultaneous and not self._maps_agree(best.transform):
+        if not self._simultaneous_or_maps(best):
             return  # one object's walk, and no landmarks to tell it from another object's
-        if best.support < cfg.relocalization_ratio * best.runner_up:
-            return  # another alignment pairs the detections differently almost as well: wait for more
+        runner_up = best.runner_up
+        if runner_up is not None and self._simultaneous_or_maps(runner_up):
+            if best.support < cfg.relocalization_ratio * runner_up.support:
+                return  # another alignment, as credible, pairs other detections almost as well: wait for more
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
 
     def _credible(self, best: Hypothesis, current_support: int, candidates) -> bool:
@@ -267,6 +269,12 @@ class AlignmentTrust:
             # the landmark maps must not disagree with the alternative
             return self._landmarks.agreement(best.transform) >= self._landmarks.agreement(self._smoother.transform)
         return True
+
+    def _simultaneous_or_maps(self, hypothesis: Hypothesis) -> bool:
+        """Whether ``hypothesis`` has ``relocalization_min_simultaneous`` stamps with two pairs at once, or the
+        landmark maps agree with it."""
+        enough = hypothesis.simultaneous >= self.config.relocalization_min_simultaneous
+        return enough or self._maps_agree(hypothesis.transform)
 
     def _maps_agree(self, transform) -> bool:
         """Whether ``validation_map_pairs`` landmarks of the latest maps are mutual nearest neighbours within
