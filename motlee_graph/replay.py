@@ -57,6 +57,7 @@ def make_aligners(
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(METHODS)}")
     aligners: dict[str, Aligner] = {}
+    evidence = None  # the graph aligners of one robot share what they learn about its initial alignments
     for neighbor in scenario.neighbors(robot):
         initial = scenario.initial_transform(robot, neighbor)
         if method == "none":
@@ -74,12 +75,15 @@ def make_aligners(
             aligners[neighbor] = ArunAligner(robot, neighbor, initial, arun_config)
         else:
             from .alignment.graph import GraphAligner
+            from .alignment.trust import PriorEvidence
 
+            if evidence is None:
+                evidence = PriorEvidence()
             graph_config = config.alignment.graph
             if method == "graph-nocov":
                 graph_config = replace(graph_config, feed_covariance=False)
             aligners[neighbor] = GraphAligner(
-                robot, neighbor, initial, graph_config, object_class=scenario.object_class
+                robot, neighbor, initial, graph_config, object_class=scenario.object_class, prior_evidence=evidence
             )
     return aligners
 

@@ -36,7 +36,7 @@ from ..types import AlignerInput, DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
 from .correspondences import LandmarkPairs, RegisteredPairs, SightingPairs, TrackerPairs
 from .smoother import AlignmentSmoother
-from .trust import AlignmentTrust
+from .trust import AlignmentTrust, PriorEvidence
 
 __all__ = ["GraphAligner", "GraphStatistics"]
 
@@ -77,9 +77,11 @@ class GraphAligner(Aligner):
         config: GraphConfig | None = None,
         *,
         object_class: str | None = None,
+        prior_evidence: PriorEvidence | None = None,
     ):
         """``object_class`` is the scenario's tracked class: ``use_sightings: auto`` uses the robots' sightings of
-        each other exactly when that class is ``robot``."""
+        each other exactly when that class is ``robot``. ``prior_evidence`` is shared by the graph aligners of
+        one robot (:class:`~.trust.PriorEvidence`)."""
         super().__init__(robot, neighbor)
         self.config = cfg = config or GraphConfig()
         sources = cfg.correspondences
@@ -90,7 +92,9 @@ class GraphAligner(Aligner):
         self.registered = RegisteredPairs(self.smoother)
         self.sightings = SightingPairs(self.smoother)
         known = initial is not None
-        self.trust = AlignmentTrust(cfg.trust, self.smoother, self.landmarks, self.stats, prior_known=known)
+        self.trust = AlignmentTrust(
+            cfg.trust, self.smoother, self.landmarks, self.stats, prior_known=known, evidence=prior_evidence
+        )
         use = sources.use_sightings
         self.use_sightings = use == "on" or (use == "auto" and object_class == "robot")
 

@@ -48,9 +48,21 @@ from .smoother import AlignmentSmoother, pose_sigmas
 if TYPE_CHECKING:
     from .graph import GraphStatistics
 
-__all__ = ["AlignmentTrust"]
+__all__ = ["AlignmentTrust", "PriorEvidence"]
 
 logger = logging.getLogger(__name__)
+
+
+class PriorEvidence:
+    """What the aligners of one robot i have learnt about their initial alignments: whether the concurrent
+    detections of any of its pairs contested that pair's prior (a credible alternative, see
+    :meth:`AlignmentTrust._credible`). The priors of i's pairs share i's own error (``T_i^j = inv(B_j) B_i``,
+    each base pose B with its own error), so one contested prior makes the others doubtful: none of them is then
+    coupled, registered under or validated by its own covariance before association-free evidence (a check's
+    support, the landmark maps, a relocalisation) confirms it."""
+
+    def __init__(self):
+        self.contested = False
 
 
 class AlignmentTrust:
@@ -64,7 +76,9 @@ class AlignmentTrust:
         stats: GraphStatistics,
         *,
         prior_known: bool,
+        evidence: PriorEvidence | None = None,
     ):
+        """``evidence`` is shared by the aligners of one robot (a pair of its own without it)."""
         self.config = config
         self._smoother = smoother
         self._landmarks = landmarks
@@ -80,6 +94,7 @@ class AlignmentTrust:
         self._prior_contradicted = False
         self._located = prior_known
         self._contested = False  # the last search found a credible alternative (see _credible)
+        self._evidence = evidence if evidence is not None else PriorEvidence()
 
     @property
     def located(self) -> bool:
@@ -102,7 +117,7 @@ class AlignmentTrust:
         associations; once it is, it stays so. Without a waiting candidate or a contest, a translation
         uncertainty below ``validation_sigma`` (or relocalisation off) validates it: under a contested estimate
         that uncertainty comes from pairs gated under the estimate itself, so it cannot vouch for it."""
-        if not self._validated and self._candidate is None and self._located and not self._contested:
+        if not self._validated and self._candidate is None and self._located and not self._doubted():
             covariance = self._smoother.covariance
             sigma = math.sqrt(max(covariance[0, 0], covariance[1, 1]))
             self._validated = sigma <= self.config.validation_sigma or not self.config.relocalization
@@ -132,14 +147,19 @@ class AlignmentTrust:
             return False
         if self.is_validated():
             return self._candidate is None
-        return self.config.register_before_validation and self._candidate is None and not self._contested
+        return self.config.register_before_validation and self._candidate is None and not self._doubted()
 
     def _uncontested(self) -> bool:
         """Whether the tracker may already use the (unvalidated) prior: ``couple_before_validation`` is on,
         a relocalisation check has run, no better-supported alignment is waiting for confirmation, and the
         last search found no credible alternative."""
-        waiting = self._candidate is not None or self._contested
+        waiting = self._candidate is not None or self._doubted()
         return self.config.couple_before_validation and self._last_check >= 1 and not waiting
+
+    def _doubted(self) -> bool:
+        """Whether the (unvalidated) estimate is in doubt: the last search found a credible alternative to it,
+        or to another prior of this robot (:class:`PriorEvidence`)."""
+        return not self._validated and (self._contested or (self._prior_known and self._evidence.contested))
 
     def validate_with_maps(self) -> None:
         """Association-free evidence from the latest landmark maps: enough landmarks agree under the (located)
@@ -181,9 +201,12 @@ class AlignmentTrust:
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
         current_support = self._support_now(candidates)
-        if current_support >= cfg.validation_min_support:
-            self._validated = True  # association-free evidence confirms the current estimate
-        if self._beyond_improvement(current_support, possible):
+        beyond = self._beyond_improvement(current_support, possible)
+        if current_support >= cfg.validation_min_support and (beyond or not self._doubted()):
+            # association-free evidence confirms the current estimate; a doubted one, only if nothing could
+            # be much better supported (a few pairs near the rotation centre agree under a wrong heading)
+            self._validated = True
+        if beyond:
             self._candidate = None  # the current estimate is supported, or nothing could be much better
             self._contested = False
             return False
@@ -238,6 +261,8 @@ class AlignmentTrust:
         cfg = self.config
         best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
         self._contested = best is not None and self._credible(best, current_support, candidates)
+        if self._contested and self._prior_known:
+            self._evidence.contested = True
         if not self._contested or best.support < cfg.relocalization_min_support:
             return
         if not self._simultaneous_or_maps(best):
