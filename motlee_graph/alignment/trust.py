@@ -38,7 +38,9 @@ import math
 import zlib
 from typing import TYPE_CHECKING
 
+import gtsam
 import numpy as np
+from scipy.stats import chi2
 
 from ..config import TrustConfig
 from .correspondences import LandmarkPairs
@@ -54,15 +56,28 @@ logger = logging.getLogger(__name__)
 
 
 class PriorEvidence:
-    """What the aligners of one robot i have learnt about their initial alignments: whether the concurrent
-    detections of any of its pairs contested that pair's prior (a credible alternative, see
-    :meth:`AlignmentTrust._credible`). The priors of i's pairs share i's own error (``T_i^j = inv(B_j) B_i``,
-    each base pose B with its own error), so one contested prior makes the others doubtful: none of them is then
-    coupled, registered under or validated by its own covariance before association-free evidence (a check's
-    support, the landmark maps, a relocalisation) confirms it."""
+    """What the aligners of one robot i have learnt about their initial alignments. The priors of i's pairs
+    share i's own error (``T_i^j = inv(B_j) B_i``, each base pose B with its own error), so evidence against
+    one makes the others doubtful: none of them is then coupled, registered under or validated by its own
+    covariance before association-free evidence (a check's support, the landmark maps, a relocalisation)
+    confirms it. The evidence: a pair's prior is contested now (a credible alternative, see
+    :meth:`AlignmentTrust._credible`; this lapses with the contest, since among many people chance alignments
+    come and go), or a pair was relocalised from its prior far beyond the prior's covariance (this stays)."""
 
     def __init__(self):
-        self.contested = False
+        self._contested: set[object] = set()
+        self.relocalised_far = False
+
+    def contest(self, pair: object, contested: bool) -> None:
+        """Record whether ``pair`` (its :class:`AlignmentTrust`) is contested now."""
+        if contested:
+            self._contested.add(pair)
+        else:
+            self._contested.discard(pair)
+
+    def doubts(self) -> bool:
+        """Whether any prior of this robot is contested now, or was relocalised far."""
+        return self.relocalised_far or bool(self._contested)
 
 
 class AlignmentTrust:
@@ -159,7 +174,7 @@ class AlignmentTrust:
     def _doubted(self) -> bool:
         """Whether the (unvalidated) estimate is in doubt: the last search found a credible alternative to it,
         or to another prior of this robot (:class:`PriorEvidence`)."""
-        return not self._validated and (self._contested or (self._prior_known and self._evidence.contested))
+        return not self._validated and (self._contested or (self._prior_known and self._evidence.doubts()))
 
     def validate_with_maps(self) -> None:
         """Association-free evidence from the latest landmark maps: enough landmarks agree under the (located)
@@ -208,7 +223,7 @@ class AlignmentTrust:
             self._validated = True
         if beyond:
             self._candidate = None  # the current estimate is supported, or nothing could be much better
-            self._contested = False
+            self._set_contested(False)
             return False
         best = self._confirm_candidate(current_support, candidates)
         if best is None:
@@ -234,11 +249,22 @@ class AlignmentTrust:
             best.simultaneous,
             current_support,
         )
+        if self._prior_known and not self._stats.relocalizations:
+            # the first jump away from the prior, beyond its covariance, is evidence against the robot's priors
+            jump = gtsam.Pose2.Logmap(smoother.transform.between(best.transform))
+            nees = float(jump @ np.linalg.solve(smoother.covariance_at(t_k), jump))
+            if nees > chi2.ppf(smoother.config.consistency_probability, 3):
+                self._evidence.relocalised_far = True
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
         self._validated = self._located = True
-        self._contested = False
+        self._set_contested(False)
         self._stats.relocalizations += 1
+
+    def _set_contested(self, contested: bool) -> None:
+        self._contested = contested
+        if self._prior_known:
+            self._evidence.contest(self, contested)
 
     def _support_now(self, candidates) -> int:
         """The current estimate's support over ``candidates``; none before it is located (the identity it
@@ -260,9 +286,7 @@ class AlignmentTrust:
         the current one; a winner becomes the candidate that :meth:`_confirm_candidate` tests on new data."""
         cfg = self.config
         best = ransac_concurrent(candidates, cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng)
-        self._contested = best is not None and self._credible(best, current_support, candidates)
-        if self._contested and self._prior_known:
-            self._evidence.contested = True
+        self._set_contested(best is not None and self._credible(best, current_support, candidates))
         if not self._contested or best.support < cfg.relocalization_min_support:
             return
         if not self._simultaneous_or_maps(best):
