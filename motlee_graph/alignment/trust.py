@@ -5,23 +5,33 @@ one smoother state. The state machine:
 
 * **Validated**: confirmed by association-free evidence: at a check, the estimate explains
   ``validation_min_support`` pairs of the concurrent-detection window (mutual nearest neighbours within
-  ``relocalization_threshold``); or ``validation_map_pairs`` landmarks of the two maps are mutual nearest
-  neighbours within ``validation_map_distance``; or a relocalisation; or its translation uncertainty
+  ``relocalization_threshold``; a *doubted* estimate, below, only if moreover nothing could be much better
+  supported); or ``validation_map_pairs`` landmarks of the two maps are mutual nearest neighbours within
+  ``validation_map_distance``; or a relocalisation; or, unless doubted, its translation uncertainty
   ``sqrt(max(Sigma_xx, Sigma_yy)) <= validation_sigma``. Only then are correspondences from the tracker's
   own associations used: made under a loose prior they can be wrong and would pull the estimate along.
 * **Checks** (every ``relocalization_check_periods``): when the estimate explains fewer than
   ``relocalization_min_support`` pairs and ``relocalization_ratio`` times its support is below the pairs
   possible, RANSAC (:func:`~.relocalization.ransac_concurrent`) searches for an alignment far better
-  supported (``>= max(min_support, ratio * support)``, ``relocalization_min_simultaneous`` stamps with two
-  agreeing pairs, and not fewer landmark pairs than the estimate). The winner is a **candidate**: adopted at
-  the next check only if the detections that arrived since support it too (``relocalization_confirm_support``
-  pairs and ratio times the estimate's support on them); then the smoother restarts there with the prior
-  ``relocalization_sigma_*``. Before the first check, the **startup search** runs on every frame whose window
-  contradicts the prior.
-* **Trusted** (the tracker couples its tracks through the estimate): no candidate waits, and validated or
-  **uncontested** (``couple_before_validation``, a check has run). **Provisional** (the tracker may show the
-  neighbour's unfused tracks): an ``initial_alignment``, at most one check so far, no candidate, and the
-  startup search did not find the prior contradicted.
+  supported. Its winner is **credible** (:meth:`AlignmentTrust._credible`) if it explains
+  ``max(validation_min_support, ratio * support)`` pairs, not fewer landmark pairs than the estimate, and,
+  unless the landmark maps agree with it, ratio times the estimate's simultaneous stamps (two pairs at once).
+  A credible winner with ``relocalization_min_support`` pairs, ``relocalization_min_simultaneous``
+  simultaneous stamps (or agreeing maps) and ratio times the pairs of its runner-up (the best alignment of
+  the other pairs, if that one is as credible: two people walking side by side fit the 180-degree swap too)
+  is a **candidate**: adopted at the next check only if the detections that arrived since support it too
+  (``relocalization_confirm_support`` pairs and ratio times the estimate's support on them); then the
+  smoother restarts there with the prior ``relocalization_sigma_*``. Before the first check, the **startup
+  search** runs on every frame whose window contradicts the prior.
+* **Contested**: the last search found a credible winner. **Doubted**: not validated, and contested, or
+  another pair of the same robot is contested now or was relocalised from its prior far beyond the prior's
+  covariance (:class:`PriorEvidence`): the scenario does not say how good its ``initial_alignment`` is, and
+  the prior's sigma (``smoother.prior_sigma_*``) may be far too small. A doubted estimate registers no
+  detection pairs (gated under it, they would shrink its covariance and "validate" it) and is not coupled.
+* **Trusted** (the tracker couples its tracks through the estimate): located, no candidate waits, and
+  validated or **uncontested** (``couple_before_validation``, a check has run, not doubted).
+  **Provisional** (the tracker may show the neighbour's unfused tracks): an ``initial_alignment``, at most one
+  check so far, no candidate, and the startup search did not find the prior contradicted.
 * **Located**: the estimate has a place to start from: an ``initial_alignment``, or a relocalisation. Without
   an initial alignment the estimate starts at the identity with the unknown prior (metres and tens of degrees
   wide), and until the first relocalisation nothing local may move it: not the registered detection pairs
@@ -29,6 +39,9 @@ one smoother state. The state machine:
   identity it locks onto whichever cones lie near), not the map validation (a few cones agree somewhere by
   chance), not the tracker's pairs. Only the association-free search over the concurrent detections places it;
   meanwhile it is not trusted and the tracker fuses nothing of the neighbour's.
+
+On the bundled logs (exact initial alignments, all validated at the first check) no estimate is contested
+or doubted before it is validated, so their outputs do not depend on those two states.
 """
 
 from __future__ import annotations
