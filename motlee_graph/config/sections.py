@@ -322,10 +322,12 @@ class TrustConfig:
     """A relocalisation happens when the current estimate explains fewer than this many concurrent pairs
     in the window, and another alignment explains at least this many..."""
     relocalization_ratio: float = 2.0
-    """...and this many times the support of the current estimate..."""
+    """...and this many times the support of the current estimate, and this many times the support of its
+    runner-up (the best alignment of the other pairs, when that one is as credible)..."""
     relocalization_min_simultaneous: int = 5
     """...and at least this many stamps at which two or more pairs agree at once (two objects fix the
-    transform; one object's straight walk can be laid onto another's by many transforms)."""
+    transform; one object's straight walk can be laid onto another's by many transforms), unless
+    ``validation_map_pairs`` landmarks of the two maps agree with it."""
     relocalization_confirm_support: int = 5
     """...and a candidate found that way is adopted only at the next check, if the concurrent detections that
     arrived in between support it with at least this many pairs (and ``relocalization_ratio`` times the
@@ -344,11 +346,14 @@ class TrustConfig:
     association-free evidence or its translation uncertainty is below this (see
     :mod:`motlee_graph.alignment.trust`)."""
     register_before_validation: bool = True
-    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
+    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated,
+    unless it is doubted (a credible alternative contests it or another prior of the robot; see
+    :mod:`motlee_graph.alignment.trust`). Never before an estimate without ``initial_alignment`` is located."""
     couple_before_validation: bool = True
     """Let the tracker use the prior (``initial_alignment`` with its covariance) before it is validated, once a
-    relocalisation check has run and no better-supported alignment is waiting for confirmation; tracker pairs
-    still wait for validation. Off: nothing of the neighbour's is fused until the estimate is validated."""
+    relocalisation check has run, no better-supported alignment is waiting for confirmation and the prior is
+    not doubted; tracker pairs still wait for validation. Off: nothing of the neighbour's is fused until the
+    estimate is validated."""
     provisional_before_check: bool = True
     """With an ``initial_alignment``, until the second relocalisation check, while no candidate waits and the
     startup search has not found the prior contradicted, let the tracker report the neighbour's tracks that
