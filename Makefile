@@ -29,8 +29,9 @@ install: $(STAMP)
 demo: install
 	@$(BIN)/python examples/demo.py
 
+# Two test processes (pytest-xdist), each taking whole files: the suite keeps both cores busy.
 test: install
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 # Every method over the whole bundled logs against the reference digests (the suite checks their first 60 s).
 digests: install
@@ -69,3 +70,4 @@ benchmarks: install
 	mkdir -p docs/results
 	$(BIN)/python benchmarks/tracker_speed.py | tee docs/results/tracker_speed.md
 	$(BIN)/python benchmarks/smoother_speed.py | tee docs/results/smoother_speed.md
+	$(BIN)/python benchmarks/replay_speed.py --methods graph arun none groundtruth --output docs/results/replay_speed.md

@@ -149,3 +149,19 @@ def test_ten_thousand_detections_in_one_frame_replay_in_bounded_memory(tmp_path)
         tracemalloc.stop()
     assert result.frames == 8
     assert peak < 400e6, f"peak {peak / 1e6:.0f} MB"
+
+
+def test_the_frame_period_is_re_estimated_every_tenth_step_also_once_the_window_is_full(monkeypatch):
+    from motlee_graph.tracking import management
+
+    calls = []
+    real_median = management.np.median
+    monkeypatch.setattr(management.np, "median", lambda values: calls.append(1) or real_median(values))
+    clock = FrameClock(window=50, warmup=5)
+    for _ in range(200):
+        clock.missed(DT)
+    assert clock.period == pytest.approx(DT)
+    assert len(calls) == 1 + 200 // 10  # at the warmup, then every tenth step: not once a frame
+    for _ in range(60):  # a faster log: the window holds only the new steps within 60 steps
+        clock.missed(DT / 2)
+    assert clock.period == pytest.approx(DT / 2)

@@ -47,6 +47,7 @@ from ..extras import require
 from ..io import LogReader
 from ..io.frames import config_path as config_beside
 from ..io.frames import journal_path
+from ..outputs import check_outputs
 from ..transport.auth import generate_keys
 from ..transport.zenoh import ZENOH_FEATURE
 from .faults import FaultConfig, Partition
@@ -351,7 +352,7 @@ def _collect(runs: list[_Run]) -> tuple[dict[str, list[Path]], list[dict]]:
     outputs: dict[str, list[Path]] = {}
     nodes = []
     for run in runs:
-        if run.output.exists():
+        if run.output.exists() or journal_path(run.output).exists():  # a node that died left only its journal
             outputs.setdefault(run.robot, []).append(run.output)
         stats = stats_path(run.output)
         if stats.exists():
@@ -399,10 +400,12 @@ class _Signals:
 def _prepare(options: LaunchOptions, robots) -> tuple[Path, Path, Path]:
     """The node directory, the resolved config beside OUT, and a fresh key directory for the team."""
     output = options.output
+    config_path = config_beside(output)
+    config_source = options.config if isinstance(options.config, str | Path) else None
+    check_outputs([output, config_path], [options.log, config_source])  # before any node starts
     output.parent.mkdir(parents=True, exist_ok=True)
     workdir = options.workdir or output.with_name(output.name + ".nodes")
     workdir.mkdir(parents=True, exist_ok=True)
-    config_path = config_beside(output)
     dump_yaml(load_config(options.config), config_path)
     keys = workdir / "keys"
     shutil.rmtree(keys, ignore_errors=True)  # keys of an earlier launch into this directory
