@@ -122,6 +122,7 @@ class AlignmentTrust:
         self._prior_contradicted = False
         self._located = prior_known
         self._contested = False  # the last search found a credible alternative (see _credible)
+        self._established = 0  # the most window pairs the estimate explained since it was placed (see _search)
         self._evidence = evidence if evidence is not None else PriorEvidence()
 
     @property
@@ -229,6 +230,7 @@ class AlignmentTrust:
         if possible < min(cfg.relocalization_min_support, cfg.validation_min_support):
             return False
         current_support = self._support_now(candidates)
+        self._established = max(self._established, current_support)
         beyond = self._beyond_improvement(current_support, possible)
         if current_support >= cfg.validation_min_support and (beyond or not self._doubted()):
             # association-free evidence confirms the current estimate; a doubted one, only if nothing could
@@ -262,17 +264,36 @@ class AlignmentTrust:
             best.simultaneous,
             current_support,
         )
-        if self._prior_known and not self._stats.relocalizations:
+        if self._prior_known and not self._stats.relocalizations and self._beyond_covariance(best.transform, t_k):
             # the first jump away from the prior, beyond its covariance, is evidence against the robot's priors
-            jump = gtsam.Pose2.Logmap(smoother.transform.between(best.transform))
-            nees = float(jump @ np.linalg.solve(smoother.covariance_at(t_k), jump))
-            if nees > chi2.ppf(smoother.config.consistency_probability, 3):
-                self._evidence.relocalised_far = True
+            self._evidence.relocalised_far = True
         sigmas = pose_sigmas(cfg.relocalization_sigma_translation, cfg.relocalization_sigma_heading_deg)
         smoother.restart(k, t_k, best.transform, np.diag(sigmas**2))
+        self._established = best.support
         self._validated = self._located = True
         self._set_contested(False)
         self._stats.relocalizations += 1
+
+    def _beyond_covariance(self, transform: gtsam.Pose2, stamp: float) -> bool:
+        """Whether ``transform`` lies beyond the estimate's covariance at ``stamp``: the squared Mahalanobis
+        distance of ``xi = Log(inv(X) T)`` under Sigma_i^j(stamp) exceeds ``chi2.ppf(consistency_probability,
+        3)`` (a jump, not the drift the random walk allows)."""
+        smoother = self._smoother
+        jump = gtsam.Pose2.Logmap(smoother.transform.between(transform))
+        nees = float(jump @ np.linalg.solve(smoother.covariance_at(stamp), jump))
+        return nees > chi2.ppf(smoother.config.consistency_probability, 3)
+
+    def _displaces_established(self, best: Hypothesis) -> bool:
+        """Whether ``best`` may replace a validated estimate: unless it lies within the estimate's covariance
+        (drift), it must explain ``relocalization_established_ratio`` times the most window pairs the estimate
+        explained at a check since it was placed (or the support of the relocalisation that placed it). A
+        validated estimate that explains nothing now has usually lost sight of the objects the robots shared,
+        not its truth; a chance fit of other people's walks (a 180-degree swap of two robots' views) must
+        then be supported as well as the estimate once was."""
+        ratio = self.config.relocalization_established_ratio
+        if not self._validated or not ratio or best.support >= ratio * self._established:
+            return True
+        return not self._beyond_covariance(best.transform, self.window.newest_stamp)
 
     def _set_contested(self, contested: bool) -> None:
         self._contested = contested
@@ -304,6 +325,14 @@ class AlignmentTrust:
             return
         if not self._simultaneous_or_maps(best):
             return  # one object's walk, and no landmarks to tell it from another object's
+        if not self._displaces_established(best):
+            logger.debug(
+                "%s: alternative (support %d) short of the established %d",
+                self._smoother.name,
+                best.support,
+                self._established,
+            )
+            return
         runner_up = best.runner_up
         if runner_up is not None and self._simultaneous_or_maps(runner_up):
             if best.support < cfg.relocalization_ratio * runner_up.support:

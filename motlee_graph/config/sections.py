@@ -332,6 +332,12 @@ class TrustConfig:
     """...and a candidate found that way is adopted only at the next check, if the concurrent detections that
     arrived in between support it with at least this many pairs (and ``relocalization_ratio`` times the
     current estimate's support on them)."""
+    relocalization_established_ratio: float = 1.0
+    """A validated estimate is replaced by an alternative beyond its covariance (squared Mahalanobis distance
+    of the jump above ``chi2.ppf(smoother.consistency_probability, 3)``) only if the alternative explains at
+    least this many times the most concurrent pairs the estimate explained at a check since it was placed (or
+    the support of the relocalisation that placed it); 0: no such condition. An estimate that explains no pair
+    now has usually lost sight of what the robots shared, and chance fits of other people's walks come and go."""
     relocalization_sigma_translation: float = 0.3
     """Prior [m] on the state the smoother restarts from after a relocalisation."""
     relocalization_sigma_heading_deg: float = 3.0
@@ -371,6 +377,7 @@ class TrustConfig:
         require(self.relocalization_ratio >= 1, "relocalization_ratio", "must be >= 1")
         require(self.relocalization_min_simultaneous >= 0, "relocalization_min_simultaneous", "must be >= 0")
         require(self.relocalization_confirm_support >= 0, "relocalization_confirm_support", "must be >= 0")
+        require(self.relocalization_established_ratio >= 0, "relocalization_established_ratio", "must be >= 0")
         require(self.relocalization_sigma_translation > 0, "relocalization_sigma_translation", "must be > 0")
         require(self.relocalization_sigma_heading_deg > 0, "relocalization_sigma_heading_deg", "must be > 0")
         require(self.validation_sigma > 0, "validation_sigma", "must be > 0")

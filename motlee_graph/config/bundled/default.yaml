@@ -82,6 +82,7 @@ alignment:
       relocalization_ratio: 2.0
       relocalization_min_simultaneous: 5
       relocalization_confirm_support: 5
+      relocalization_established_ratio: 1.0
       relocalization_sigma_translation: 0.3
       relocalization_sigma_heading_deg: 3.0
       validation_min_support: 6
