@@ -5,6 +5,8 @@ aligner may rely on, and when, decides the outcome.
   contest the prior before its own covariance, shrunk by pairs gated under it, could validate it; and two
   robots facing each other must not adopt the alignment that swaps two people walking side by side (180
   degrees off), which the first second supports about as well as the true one.
+* ``unknown-start/no-landmarks``: a validated estimate that has lost sight of the people the two robots shared is
+  not swapped for a chance fit of other people's walks (``relocalization_established_ratio``).
 * ``unknown-start``: without an initial alignment nothing local moves the identity estimate (registered pairs,
   landmark ICP, map validation, the tracker's pairs) until the association-free search places it, and the
   tracker fuses nothing of a neighbour meanwhile.
@@ -34,10 +36,10 @@ def _simulated(tmp_path, family: str, variant: str, seed: int, duration: float):
     return path
 
 
-def _replay_with_truth(path, on_pair):
-    """Replay ``graph`` and call ``on_pair(t, pair, aligner, estimate, error)`` for every ordered pair and frame
-    (``t`` [s] since the first frame; ``error`` = Log(inv(T_est) T_true) [m, m, rad] before the frame's
-    update, i.e. what the tracker used); returns the robots."""
+def _replay_with_truth(path, on_pair, config=None):
+    """Replay ``graph`` (with ``config``, defaults otherwise) and call ``on_pair(t, pair, aligner, estimate,
+    error)`` for every ordered pair and frame (``t`` [s] since the first frame; ``error`` = Log(inv(T_est)
+    T_true) [m, m, rad] before the frame's update, i.e. what the tracker used); returns the robots."""
     truth = {frame.stamp: frame for frame in read_log(path, groundtruth=True).frames}
     first = min(truth)
     kept = {}
@@ -52,7 +54,7 @@ def _replay_with_truth(path, on_pair):
                 error = gtsam.Pose2.Logmap(estimate.transform.between(true))
                 on_pair(stamp - first, (name, neighbor), aligner, estimate, error)
 
-    replay(path, "graph", None, on_frame=on_frame)
+    replay(path, "graph", None, config, on_frame=on_frame)
     return kept
 
 
@@ -113,3 +115,33 @@ def test_without_an_initial_alignment_only_the_search_places_the_estimate(tmp_pa
         if not aligner.trust.located:  # nothing entered the smoother
             counts = aligner.stats
             assert counts.static_factors == counts.registered_factors == counts.dynamic_factors == 0
+
+
+@pytest.mark.slow
+def test_a_validated_estimate_that_lost_sight_is_not_swapped_for_a_chance_fit(tmp_path):
+    """Seed 3 of unknown-start/no-landmarks, 40 s: every pair is placed at 22-23 s from 56-76 concurrent pairs;
+    from about 30 s r2 and r1 see no person in common, and at 36 s the walks each sees fit the other's turned
+    by 180 degrees (39 pairs, 11 stamps with two at once; the right estimate explains none of them). Without
+    the established-support condition (``relocalization_established_ratio: 0``) r2->r1 adopts that fit, 9 m
+    off, and couples through it; with the default it keeps its estimate, and no located pair couples through
+    an estimate more than 0.5 m off."""
+    path = _simulated(tmp_path, "unknown-start", "no-landmarks", 3, 40.0)
+
+    def far_coupled(config):
+        far: list[tuple[float, tuple[str, str], float]] = []
+
+        def on_pair(t, pair, aligner, estimate, error):
+            if estimate.coupled and np.linalg.norm(error[:2]) > 0.5:
+                far.append((round(t, 1), pair, round(float(np.linalg.norm(error[:2])), 2)))
+
+        robots = _replay_with_truth(path, on_pair, config)
+        return far, robots
+
+    off = {"alignment": {"graph": {"trust": {"relocalization_established_ratio": 0.0}}}}
+    far, _ = far_coupled(off)
+    assert any(pair == ("r2", "r1") and t > 30 for t, pair, _ in far), far[:5]  # the swap this test is about
+    far, robots = far_coupled(None)
+    assert not far, far[:5]
+    aligners = [a for r in robots.values() for a in r.aligners.values()]
+    assert all(a.trust.located for a in aligners)
+    assert robots["r2"].aligners["r1"].stats.relocalizations == 1
