@@ -56,6 +56,7 @@ import numpy as np
 from scipy.stats import chi2
 
 from ..config import TrustConfig
+from ..geometry import transform_points
 from .correspondences import LandmarkPairs
 from .relocalization import ConcurrentWindow, Hypothesis, concurrent_support, ransac_concurrent, refine_on_inliers
 from .smoother import AlignmentSmoother, pose_sigmas
@@ -293,6 +294,8 @@ class AlignmentTrust:
         ratio = self.config.relocalization_established_ratio
         if not self._validated or not ratio or best.support >= ratio * self._established:
             return True
+        if self._moved(self._smoother.transform, best.transform) <= 4.0 * self.config.relocalization_threshold:
+            return True  # a correction of the drift: it moves the detections by a few inlier distances at most
         return not self._beyond_covariance(best.transform, self.window.newest_stamp)
 
     def _set_contested(self, contested: bool) -> None:
@@ -334,10 +337,27 @@ class AlignmentTrust:
             )
             return
         runner_up = best.runner_up
-        if runner_up is not None and self._simultaneous_or_maps(runner_up):
+        if runner_up is not None and self._simultaneous_or_maps(runner_up) and self._distinct(best, runner_up):
             if best.support < cfg.relocalization_ratio * runner_up.support:
                 return  # another alignment, as credible, pairs other detections almost as well: wait for more
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
+
+    def _distinct(self, best: Hypothesis, other: Hypothesis) -> bool:
+        """Whether ``other`` is another alignment than ``best``, not the same one drifted: the median distance
+        between ``T_best a`` and ``T_other a`` over the window's detections a of robot i (i's frame) exceeds
+        twice ``relocalization_threshold`` [m]. Over a window in which the odometry drifts, the pairs of its
+        older part fit a slightly moved copy of the newest alignment; that copy is no rival (a swap of two
+        walkers moves them metres)."""
+        return self._moved(best.transform, other.transform) > 2.0 * self.config.relocalization_threshold
+
+    def _moved(self, first: gtsam.Pose2, second: gtsam.Pose2) -> float:
+        """The median distance [m] between ``first a`` and ``second a`` over robot i's detections a of the
+        window (i's frame); infinite without any."""
+        points = self.window.pairs().a
+        if not len(points):
+            return math.inf
+        moved = transform_points(first, points) - transform_points(second, points)
+        return float(np.median(np.linalg.norm(moved, axis=1)))
 
     def _credible(self, best: Hypothesis, current_support: int, candidates) -> bool:
         """Whether ``best`` is a credible alternative to the current estimate over the window's ``candidates``.
@@ -352,7 +372,8 @@ class AlignmentTrust:
         ratio = cfg.relocalization_ratio
         if best.support < max(cfg.validation_min_support, ratio * current_support):
             return False
-        if not self._maps_agree(best.transform):
+        if not self._validated and not self._maps_agree(best.transform):
+            # a validated estimate is guarded instead by the support that established it (_displaces_established)
             now = concurrent_support(candidates, self._smoother.transform, cfg.relocalization_threshold)
             if best.simultaneous < ratio * max(now.simultaneous if self._located else 0, 1):
                 return False
