@@ -81,3 +81,33 @@ def test_the_maps_validate_an_estimate_they_agree_with_and_not_another():
         trust.validate_with_maps()
         assert trust.validated is expected
         assert trust.candidate is None
+
+
+def test_a_validated_estimate_yields_to_a_far_alternative_only_with_the_support_that_placed_it():
+    """``relocalization_established_ratio``: a validated estimate that once explained 50 window pairs is not
+    replaced by a far alternative (turned by 180 degrees: the window's detections move metres) that explains
+    30, but is by one that explains 50; a drift correction (1.4 m: within four inlier distances) is not held
+    back by that condition, though its jump lies beyond the estimate's covariance (0.3 m prior, chi-square
+    99.9 % bound). A runner-up 0.3 m from the winner is the same alignment drifted (no rival); one turned by
+    180 degrees is another."""
+    from motlee_graph.alignment.relocalization import Hypothesis
+
+    smoother = _smoother()
+    smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
+    landmarks = LandmarkPairs(CorrespondenceConfig(), smoother)
+    trust = AlignmentTrust(TrustConfig(), smoother, landmarks, smoother.stats, prior_known=True)
+    for n, stamp in enumerate(np.arange(0.0, 2.0, 0.1)):  # two people walking in front of robot i
+        own = np.array([[2.0 + 0.1 * n, 1.0], [3.0, -1.0 + 0.1 * n]])
+        trust.observe(stamp, own, np.array([TRUTH.transformFrom(p) for p in own]))
+    trust._validated, trust._established = True, 50
+    swap = TRUTH.compose(gtsam.Pose2(5.0, 0.0, np.pi))
+    drifted = TRUTH.compose(gtsam.Pose2(1.4, 0.0, 0.0))
+    assert trust._beyond_covariance(drifted, 2.0) and trust._beyond_covariance(swap, 2.0)
+    assert not trust._displaces_established(Hypothesis(swap, 30, 0.2, 10))
+    assert trust._displaces_established(Hypothesis(swap, 50, 0.2, 10))
+    assert trust._displaces_established(Hypothesis(drifted, 30, 0.2, 10))
+    winner = Hypothesis(TRUTH, 40, 0.2, 10)
+    assert not trust._distinct(winner, Hypothesis(TRUTH.compose(gtsam.Pose2(0.3, 0.0, 0.0)), 20, 0.2, 5))
+    assert trust._distinct(winner, Hypothesis(swap, 20, 0.2, 5))
+    trust.config = TrustConfig(relocalization_established_ratio=0.0)
+    assert trust._displaces_established(Hypothesis(swap, 30, 0.2, 10))
