@@ -15,14 +15,20 @@ one smoother state. The state machine:
   possible, RANSAC (:func:`~.relocalization.ransac_concurrent`) searches for an alignment far better
   supported. Its winner is **credible** (:meth:`AlignmentTrust._credible`) if it explains
   ``max(validation_min_support, ratio * support)`` pairs, not fewer landmark pairs than the estimate, and,
-  unless the landmark maps agree with it, ratio times the estimate's simultaneous stamps (two pairs at once).
-  A credible winner with ``relocalization_min_support`` pairs, ``relocalization_min_simultaneous``
-  simultaneous stamps (or agreeing maps) and ratio times the pairs of its runner-up (the best alignment of
-  the other pairs, if that one is as credible: two people walking side by side fit the 180-degree swap too)
-  is a **candidate**: adopted at the next check only if the detections that arrived since support it too
-  (``relocalization_confirm_support`` pairs and ratio times the estimate's support on them); then the
-  smoother restarts there with the prior ``relocalization_sigma_*``. Before the first check, the **startup
-  search** runs on every frame whose window contradicts the prior.
+  against an unvalidated estimate unless the landmark maps agree with it, ratio times the estimate's
+  simultaneous stamps (two pairs at once). A credible winner with ``relocalization_min_support`` pairs,
+  ``relocalization_min_simultaneous`` simultaneous stamps (or agreeing maps) and ratio times the pairs of its
+  runner-up (the best alignment of the other pairs, if that one is as credible and distinct: two people
+  walking side by side fit the 180-degree swap too; a runner-up that moves the window's detections by at most
+  twice ``relocalization_threshold`` is the winner drifted over the window) is a **candidate**, unless it
+  would replace a validated estimate by a far alternative with less support than established it
+  (:meth:`AlignmentTrust._displaces_established`: beyond the estimate's covariance, detections moved by more
+  than four times ``relocalization_threshold``, and fewer than ``relocalization_established_ratio`` times the
+  most window pairs the estimate explained since it was placed). A candidate is adopted at the next check
+  only if the detections that arrived since support it too (``relocalization_confirm_support`` pairs and
+  ratio times the estimate's support on them); then the smoother restarts there with the prior
+  ``relocalization_sigma_*``. Before the first check, the **startup search** runs on every frame whose window
+  contradicts the prior.
 * **Contested**: the last search found a credible winner. **Doubted**: not validated, and contested, or
   another pair of the same robot is contested now or was relocalised from its prior far beyond the prior's
   covariance (:class:`PriorEvidence`): the scenario does not say how good its ``initial_alignment`` is, and
