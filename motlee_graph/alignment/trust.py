@@ -18,7 +18,8 @@ one smoother state. The state machine:
   against an unvalidated estimate unless the landmark maps agree with it, ratio times the estimate's
   simultaneous stamps (two pairs at once). A credible winner with ``relocalization_min_support`` pairs,
   ``relocalization_min_simultaneous`` simultaneous stamps (or agreeing maps) and ratio times the pairs of its
-  runner-up (the best alignment of the other pairs, if that one is as credible and distinct: two people
+  runner-up (the best alignment of the other pairs, if that one has ``relocalization_runner_up_simultaneous``
+  simultaneous stamps or agreeing maps and is distinct: two people
   walking side by side fit the 180-degree swap too; a runner-up that moves the window's detections by at most
   twice ``relocalization_threshold`` is the winner drifted over the window) is a **candidate**, unless it
   would replace a validated estimate by a far alternative with less support than established it
@@ -343,7 +344,8 @@ class AlignmentTrust:
             )
             return
         runner_up = best.runner_up
-        if runner_up is not None and self._simultaneous_or_maps(runner_up) and self._distinct(best, runner_up):
+        rival = runner_up is not None and self._distinct(best, runner_up)
+        if rival and self._simultaneous_or_maps(runner_up, cfg.relocalization_runner_up_simultaneous):
             if best.support < cfg.relocalization_ratio * runner_up.support:
                 return  # another alignment, as credible, pairs other detections almost as well: wait for more
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
@@ -388,10 +390,11 @@ class AlignmentTrust:
             return self._landmarks.agreement(best.transform) >= self._landmarks.agreement(self._smoother.transform)
         return True
 
-    def _simultaneous_or_maps(self, hypothesis: Hypothesis) -> bool:
-        """Whether ``hypothesis`` has ``relocalization_min_simultaneous`` stamps with two pairs at once, or the
-        landmark maps agree with it."""
-        enough = hypothesis.simultaneous >= self.config.relocalization_min_simultaneous
+    def _simultaneous_or_maps(self, hypothesis: Hypothesis, stamps: int | None = None) -> bool:
+        """Whether ``hypothesis`` has ``stamps`` (default ``relocalization_min_simultaneous``) stamps with two
+        pairs at once, or the landmark maps agree with it."""
+        needed = self.config.relocalization_min_simultaneous if stamps is None else stamps
+        enough = hypothesis.simultaneous >= needed
         return enough or self._maps_agree(hypothesis.transform)
 
     def _maps_agree(self, transform) -> bool:

@@ -324,10 +324,15 @@ class TrustConfig:
     relocalization_ratio: float = 2.0
     """...and this many times the support of the current estimate, and this many times the support of its
     runner-up (the best alignment of the other pairs, when that one is as credible)..."""
-    relocalization_min_simultaneous: int = 5
+    relocalization_min_simultaneous: int = 3
     """...and at least this many stamps at which two or more pairs agree at once (two objects fix the
     transform; one object's straight walk can be laid onto another's by many transforms), unless
-    ``validation_map_pairs`` landmarks of the two maps agree with it."""
+    ``validation_map_pairs`` landmarks of the two maps agree with it..."""
+    relocalization_runner_up_simultaneous: int = 5
+    """...where the runner-up counts only if it has this many such stamps (or agreeing maps), and moves the
+    window's detections by more than twice ``relocalization_threshold`` from the winner. Measured on the
+    benchmark's matrix: 3 and 5 place unknown-start pairs earlier than 5 and 5, and hold back no right
+    candidate of the static and drift families that 3 and 3 held back (docs/results.md)."""
     relocalization_confirm_support: int = 5
     """...and a candidate found that way is adopted only at the next check, if the concurrent detections that
     arrived in between support it with at least this many pairs (and ``relocalization_ratio`` times the
@@ -376,6 +381,9 @@ class TrustConfig:
         require(self.relocalization_min_support >= 3, "relocalization_min_support", "must be >= 3")
         require(self.relocalization_ratio >= 1, "relocalization_ratio", "must be >= 1")
         require(self.relocalization_min_simultaneous >= 0, "relocalization_min_simultaneous", "must be >= 0")
+        require(
+            self.relocalization_runner_up_simultaneous >= 0, "relocalization_runner_up_simultaneous", "must be >= 0"
+        )
         require(self.relocalization_confirm_support >= 0, "relocalization_confirm_support", "must be >= 0")
         require(self.relocalization_established_ratio >= 0, "relocalization_established_ratio", "must be >= 0")
         require(self.relocalization_sigma_translation > 0, "relocalization_sigma_translation", "must be > 0")

@@ -80,7 +80,8 @@ alignment:
       relocalization_startup_search: true
       relocalization_min_support: 15
       relocalization_ratio: 2.0
-      relocalization_min_simultaneous: 5
+      relocalization_min_simultaneous: 3
+      relocalization_runner_up_simultaneous: 5
       relocalization_confirm_support: 5
       relocalization_established_ratio: 1.0
       relocalization_sigma_translation: 0.3
