@@ -36,7 +36,7 @@ from ..types import AlignerInput, DynamicCorrespondence
 from .base import Aligner, AlignmentEstimate
 from .correspondences import LandmarkPairs, RegisteredPairs, SightingPairs, TrackerPairs
 from .smoother import AlignmentSmoother
-from .trust import AlignmentTrust
+from .trust import AlignmentTrust, PriorEvidence
 
 __all__ = ["GraphAligner", "GraphStatistics"]
 
@@ -81,9 +81,11 @@ class GraphAligner(Aligner):
         config: GraphConfig | None = None,
         *,
         object_class: str | None = None,
+        prior_evidence: PriorEvidence | None = None,
     ):
         """``object_class`` is the scenario's tracked class: ``use_sightings: auto`` uses the robots' sightings of
-        each other exactly when that class is ``robot``."""
+        each other exactly when that class is ``robot``. ``prior_evidence`` is shared by the graph aligners of
+        one robot (:class:`~.trust.PriorEvidence`)."""
         super().__init__(robot, neighbor)
         self.config = cfg = config or GraphConfig()
         sources = cfg.correspondences
@@ -94,7 +96,9 @@ class GraphAligner(Aligner):
         self.registered = RegisteredPairs(self.smoother)
         self.sightings = SightingPairs(self.smoother)
         known = initial is not None
-        self.trust = AlignmentTrust(cfg.trust, self.smoother, self.landmarks, self.stats, prior_known=known)
+        self.trust = AlignmentTrust(
+            cfg.trust, self.smoother, self.landmarks, self.stats, prior_known=known, evidence=prior_evidence
+        )
         use = sources.use_sightings
         self.use_sightings = use == "on" or (use == "auto" and object_class == "robot")
 
@@ -135,13 +139,14 @@ class GraphAligner(Aligner):
 
     def adopt(self, transform: gtsam.Pose2, covariance: np.ndarray, stamp: float) -> bool:
         """Restart the smoother's window at its newest state from the team's estimate (:mod:`.team`): the
-        team's routes agree with one another and not with this pair's estimate. Refused (False) where this
-        pair's association-free evidence (concurrent detections, landmark maps) supports its own estimate
-        better: the routes' errors can share a cause (one robot's data feeds all its pairs)."""
+        team's routes agree with one another and not with this pair's estimate. Refused (False) unless this
+        pair's association-free evidence (concurrent detections, landmark maps) favours the team's estimate:
+        the routes' errors can share a cause (one robot's data feeds all its pairs)."""
         with self._timing():
             if not self.smoother.started or not self.trust.permits(transform):
                 return False
             self.smoother.adopt(transform, covariance)
+            self.trust.adopted()
             self.stats.team_restarts += 1
             self._updated = True
             return True
@@ -171,7 +176,7 @@ class GraphAligner(Aligner):
             if not self.config.correspondences.use_static or not self.smoother.started:
                 return
             pairs = self.landmarks.update(stamp, own, share.landmarks)
-            if pairs is not None:  # both maps hold two landmarks or more
+            if pairs is not None and self.trust.located:  # both maps hold two landmarks or more
                 self.trust.validate_with_maps()
                 for pair in pairs:
                     self.stats.static_factors += self.smoother.add(pair)

@@ -10,14 +10,19 @@ same object. This module finds the T that makes the most such pairs agree, by RA
   (``| |a1 - a2| - |b1 - b2| | <= threshold``), fitted with Arun's method;
 * its support is, summed over the stamps, the number of mutual nearest-neighbour pairs between ``T A_t`` and
   ``B_t`` closer than ``threshold``;
-* the best hypothesis is refined by a least-squares fit (Arun) to its inliers.
+* the best hypothesis is refined by a least-squares fit (Arun) to its inliers;
+* its **runner-up** is the support of the best hypothesis of the same draws on the pairs that are *not* the
+  winner's inliers, refined the same way: how well another alignment explains the window with other pairs,
+  i.e. how ambiguous the window is. Two people walking side by side, seen by two robots facing each other, are
+  explained about as well by the true alignment as by the one that swaps them (turned by 180 degrees); a
+  variant of the winner that explains part of the same pairs does not count.
 """
 
 from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import gtsam
 import numpy as np
@@ -51,6 +56,9 @@ class Hypothesis:
     support: int
     rms: float
     simultaneous: int = 0
+    runner_up: Hypothesis | None = None
+    """The best hypothesis of the search that found this one on the pairs other than its inliers (see the
+    module docstring); None if there were fewer than two such pairs, or no search."""
 
 
 def inlier_pairs(frames: Frames, transform: gtsam.Pose2, threshold: float):
@@ -144,11 +152,25 @@ class _Candidates:
             np.concatenate([self.b, later.b]),
         )
 
+    def without_rows(self, rows: np.ndarray) -> _Candidates:
+        """These pairs but ``rows`` (the points and stamps, and so ``possible``, stay as they are)."""
+        keep = np.ones(len(self.a), dtype=bool)
+        keep[rows] = False
+        return _Candidates(
+            self.n_a, self.n_b, self.a_id[keep], self.b_id[keep], self.stamp_id[keep], self.a[keep], self.b[keep]
+        )
+
     def inliers(self, transform: gtsam.Pose2, threshold: float) -> tuple[np.ndarray, np.ndarray, int]:
         """:func:`inlier_pairs`: the pairs whose points are each other's nearest at their stamp (ties go to
         the lower index) and closer than ``threshold``, in stamp order, and the stamps with two or more."""
+        rows = self.inlier_rows(transform, threshold)
+        simultaneous = int(np.count_nonzero(np.bincount(self.stamp_id[rows]) >= 2)) if len(rows) else 0
+        return self.a[rows], self.b[rows], simultaneous
+
+    def inlier_rows(self, transform: gtsam.Pose2, threshold: float) -> np.ndarray:
+        """The rows of :meth:`inliers`' pairs."""
         if not len(self.a):
-            return np.zeros((0, 2)), np.zeros((0, 2)), 0
+            return np.zeros(0, dtype=int)
         distance = np.linalg.norm(transform_points(transform, self.a) - self.b, axis=1)
         nearest_of_a = np.zeros(len(self.a), dtype=bool)
         nearest_of_b = np.zeros(len(self.a), dtype=bool)
@@ -158,9 +180,7 @@ class _Candidates:
             first = np.ones(len(order), dtype=bool)
             first[1:] = ids[order[1:]] != ids[order[:-1]]
             nearest[order[first]] = True
-        rows = np.flatnonzero(nearest_of_a & nearest_of_b & (distance <= threshold))
-        simultaneous = int(np.count_nonzero(np.bincount(self.stamp_id[rows]) >= 2)) if len(rows) else 0
-        return self.a[rows], self.b[rows], simultaneous
+        return np.flatnonzero(nearest_of_a & nearest_of_b & (distance <= threshold))
 
     def support(self, transform: gtsam.Pose2, threshold: float) -> int:
         """Pairs agreeing within ``threshold``, each point counted once (min over the two sides)."""
@@ -277,10 +297,30 @@ def ransac_concurrent(
     mid_a = 0.5 * (candidates.a[first] + candidates.a[second])
     mid_b = 0.5 * (candidates.b[first] + candidates.b[second])
     translations = mid_b - np.einsum("hij,hj->hi", rotations, mid_a)
-    best = int(np.argmax(candidates.supports(rotations, translations, threshold)))  # the first of the best
+    supports = candidates.supports(rotations, translations, threshold)
+    best = int(np.argmax(supports))  # the first of the best
     i, j = first[best], second[best]
     transform = weighted_arun(candidates.a[[i, j]], candidates.b[[i, j]])
-    return refine_on_inliers(candidates, transform, threshold)
+    winner = refine_on_inliers(candidates, transform, threshold)
+    return replace(winner, runner_up=_runner_up(candidates, winner, rotations, angle, translations, threshold))
+
+
+def _runner_up(
+    candidates: _Candidates,
+    winner: Hypothesis,
+    rotations: np.ndarray,
+    angles: np.ndarray,
+    translations: np.ndarray,
+    threshold: float,
+) -> Hypothesis | None:
+    """On the pairs other than ``winner``'s inliers, the best of the hypotheses ((H, 2, 2) rotations by angles
+    (H,) [rad], translations (H, 2) [m]) there, refined on its inliers; None with fewer than two such pairs."""
+    rest = candidates.without_rows(candidates.inlier_rows(winner.transform, threshold))
+    if len(rest.a) < 2:
+        return None
+    best = int(np.argmax(rest.supports(rotations, translations, threshold)))
+    pose = gtsam.Pose2(translations[best, 0], translations[best, 1], angles[best])
+    return refine_on_inliers(rest, pose, threshold)
 
 
 def refine_on_inliers(frames: Frames | _Candidates, transform: gtsam.Pose2, threshold: float) -> Hypothesis:

@@ -364,14 +364,27 @@ class TrustConfig:
     """A relocalisation happens when the current estimate explains fewer than this many concurrent pairs
     in the window, and another alignment explains at least this many..."""
     relocalization_ratio: float = 2.0
-    """...and this many times the support of the current estimate..."""
-    relocalization_min_simultaneous: int = 5
+    """...and this many times the support of the current estimate, and this many times the support of its
+    runner-up (the best alignment of the other pairs, when that one is as credible)..."""
+    relocalization_min_simultaneous: int = 3
     """...and at least this many stamps at which two or more pairs agree at once (two objects fix the
-    transform; one object's straight walk can be laid onto another's by many transforms)."""
+    transform; one object's straight walk can be laid onto another's by many transforms), unless
+    ``validation_map_pairs`` landmarks of the two maps agree with it..."""
+    relocalization_runner_up_simultaneous: int = 5
+    """...where the runner-up counts only if it has this many such stamps (or agreeing maps), and moves the
+    window's detections by more than twice ``relocalization_threshold`` from the winner. Measured on the
+    benchmark's matrix: 3 and 5 place unknown-start pairs earlier than 5 and 5, and hold back no right
+    candidate of the static and drift families that 3 and 3 held back (docs/results.md)."""
     relocalization_confirm_support: int = 5
     """...and a candidate found that way is adopted only at the next check, if the concurrent detections that
     arrived in between support it with at least this many pairs (and ``relocalization_ratio`` times the
     current estimate's support on them)."""
+    relocalization_established_ratio: float = 1.0
+    """A validated estimate is replaced by an alternative beyond its covariance (squared Mahalanobis distance
+    of the jump above ``chi2.ppf(smoother.consistency_probability, 3)``) only if the alternative explains at
+    least this many times the most concurrent pairs the estimate explained at a check since it was placed (or
+    the support of the relocalisation that placed it); 0: no such condition. An estimate that explains no pair
+    now has usually lost sight of what the robots shared, and chance fits of other people's walks come and go."""
     relocalization_sigma_translation: float = 0.3
     """Prior [m] on the state the smoother restarts from after a relocalisation."""
     relocalization_sigma_heading_deg: float = 3.0
@@ -392,11 +405,14 @@ class TrustConfig:
     the tracker's pairs nor registered ones are used until association-free evidence validates it again.
     None: validation never lapses."""
     register_before_validation: bool = True
-    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated."""
+    """Use unambiguous co-visible detection pairs (gated under the prior) before the estimate is validated,
+    unless it is doubted (a credible alternative contests it or another prior of the robot; see
+    :mod:`motlee_graph.alignment.trust`). Never before an estimate without ``initial_alignment`` is located."""
     couple_before_validation: bool = True
     """Let the tracker use the prior (``initial_alignment`` with its covariance) before it is validated, once a
-    relocalisation check has run and no better-supported alignment is waiting for confirmation; tracker pairs
-    still wait for validation. Off: nothing of the neighbour's is fused until the estimate is validated."""
+    relocalisation check has run, no better-supported alignment is waiting for confirmation and the prior is
+    not doubted; tracker pairs still wait for validation. Off: nothing of the neighbour's is fused until the
+    estimate is validated."""
     provisional_before_check: bool = True
     """With an ``initial_alignment``, until the second relocalisation check, while no candidate waits and the
     startup search has not found the prior contradicted, let the tracker report the neighbour's tracks that
@@ -413,7 +429,11 @@ class TrustConfig:
         require(self.relocalization_min_support >= 3, "relocalization_min_support", "must be >= 3")
         require(self.relocalization_ratio >= 1, "relocalization_ratio", "must be >= 1")
         require(self.relocalization_min_simultaneous >= 0, "relocalization_min_simultaneous", "must be >= 0")
+        require(
+            self.relocalization_runner_up_simultaneous >= 0, "relocalization_runner_up_simultaneous", "must be >= 0"
+        )
         require(self.relocalization_confirm_support >= 0, "relocalization_confirm_support", "must be >= 0")
+        require(self.relocalization_established_ratio >= 0, "relocalization_established_ratio", "must be >= 0")
         require(self.relocalization_sigma_translation > 0, "relocalization_sigma_translation", "must be > 0")
         require(self.relocalization_sigma_heading_deg > 0, "relocalization_sigma_heading_deg", "must be > 0")
         require(self.validation_sigma > 0, "validation_sigma", "must be > 0")
