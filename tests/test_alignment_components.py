@@ -112,15 +112,17 @@ def test_validation_lapses_as_the_uncertainty_grows_and_stops_registration_until
     assert never.is_validated()
 
 
-def test_an_estimate_made_elsewhere_is_permitted_only_where_the_evidence_does_not_favour_our_own():
+def test_an_estimate_made_elsewhere_is_permitted_only_where_the_pairs_own_evidence_favours_it():
     smoother, trust = _validated_trust()
     wrong = TRUTH.compose(gtsam.Pose2(1.5, 0.0, 0.3))
     assert not trust.permits(wrong)  # the maps agree with ours, not with it
+    assert not trust.permits(TRUTH)  # no better than ours: no move
+    smoother.transform = wrong  # ours went wrong: the maps favour the truth
     assert trust.permits(TRUTH)
-    # nothing seen together: nothing contradicts an estimate from the team
+    # nothing seen together: nothing supports a move
     smoother = _smoother(wrong)
     smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
     alone = AlignmentTrust(
         TrustConfig(), smoother, LandmarkPairs(CorrespondenceConfig(), smoother), GraphStatistics(), prior_known=True
     )
-    assert alone.permits(TRUTH)
+    assert not alone.permits(TRUTH)

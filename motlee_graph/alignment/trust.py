@@ -158,20 +158,19 @@ class AlignmentTrust:
             self._regained()
 
     def permits(self, transform) -> bool:
-        """Whether the association-free evidence allows replacing the estimate by ``transform`` (an estimate
-        made elsewhere, :mod:`.team`): it explains at least as many pairs of the concurrent-detection window
-        (within ``relocalization_threshold``) and agrees with at least as many landmarks of the latest maps.
-        With no such evidence (the robots see nothing together), nothing contradicts it."""
+        """Whether the association-free evidence favours replacing the estimate by ``transform`` (an estimate
+        made elsewhere, :mod:`.team`): it explains more pairs of the concurrent-detection window (within
+        ``relocalization_threshold``) or agrees with more landmarks of the latest maps, and no fewer of the
+        other. Routes through other robots can share a wrong relocalisation (one robot's data feeds all its
+        pairs), so the team moves a pair only where the pair's own evidence supports the move."""
         current = self._smoother.transform
         candidates = self.window.pairs()
         threshold = self.config.relocalization_threshold
-        if candidates.support(transform, threshold) < candidates.support(current, threshold):
-            return False
-        if self._landmarks.maps is not None and self._landmarks.agreement(transform) < self._landmarks.agreement(
-            current
-        ):
-            return False
-        return True
+        support = (candidates.support(transform, threshold), candidates.support(current, threshold))
+        maps = (0, 0)
+        if self._landmarks.maps is not None:
+            maps = (self._landmarks.agreement(transform), self._landmarks.agreement(current))
+        return support[0] >= support[1] and maps[0] >= maps[1] and (support[0] > support[1] or maps[0] > maps[1])
 
     # ------------------------------------------------------------------------------------------ relocalisation
 
