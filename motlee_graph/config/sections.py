@@ -64,14 +64,17 @@ class TrackerConfig:
     confirm_hits: int = 3
     """With ``confirmation`` "hits": a tentative track is confirmed after this many frames in which some
     robot observed it."""
-    confirmation: Literal["score", "hits"] = "score"
-    """How a tentative (or re-acquired) track is confirmed. "score": by Wald's sequential test on its
+    confirmation: Literal["score", "hits"] = "hits"
+    """How a tentative (or re-acquired) track is confirmed. "hits" (the default): after ``confirm_hits``
+    observed frames. "score": by Wald's sequential test on its
     log-likelihood-ratio track score (target against false alarm; :mod:`motlee_graph.tracking.scoring`),
     ``L = ln(beta_NT / beta_FA) + sum_k ln(P_D N(z_k; H x_k^+, S_k) / beta_FA)``, ``+ ln(1 - P_D)`` per frame
     nobody observed it, confirmed at ``L >= ln((1 - beta) / alpha)`` and dropped at ``L <= ln(beta / (1 -
     alpha))`` (alpha ``score_false_confirm``, beta ``score_true_drop``); the clutter density beta_FA
     [1/m^2], the new-target density beta_NT and the detection probability P_D are estimated online from the
-    robot's own association statistics. "hits": after ``confirm_hits`` observed frames."""
+    robot's own association statistics. On the simulated families "score" gains (clutter: team MOTA 0.87
+    against 0.75), but on MRCLAM dataset 6 it confirms nothing: while no track is confirmed, every detection
+    counts as clutter and no birth is seen, so a new track starts below the drop bound (docs/benchmark.md)."""
     score_false_confirm: float = 1e-3
     """alpha of the track score's sequential test: the probability of confirming a track of false alarms."""
     score_true_drop: float = 0.01

@@ -11,7 +11,7 @@ tracker:
   merge_gate_probability: 0.9
   merge_frames: 10
   confirm_hits: 3
-  confirmation: score
+  confirmation: hits
   score_false_confirm: 0.001
   score_true_drop: 0.01
   score_memory_frames: 300.0
