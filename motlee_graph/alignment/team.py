@@ -9,13 +9,13 @@ has a loose estimate, and a pair whose estimate went wrong has nothing to tell i
   k's, then into j's), with covariance ``Ad(inv(B)) S_A Ad(inv(B))^T + S_B`` for ``A = T_k^j`` (k's shared
   estimate) and ``B = T_i^k`` (i's own): ``A Exp(a) B Exp(b) = A B Exp(Ad(inv(B)) a) Exp(b)``.
 
-Each robot shares its smoothers' own estimates (never the fused ones, so that no estimate comes back to its
-sender as news) with its map shares (:class:`~motlee_graph.transport.messages.AlignmentEntry`); a shared
-covariance grows by the sender's drift rate until it is used. These *routes* share information with the
-direct estimate and with each other (the same maps and detections feed both directions of a pair), with a
-correlation nobody knows, so they are fused by **covariance intersection**: in the tangent space at the first
-estimate, ``Y = w S_a^-1 + (1 - w) S_b^-1`` and ``x = Y^-1 (1 - w) S_b^-1 Log(inv(a) b)``, w in [0, 1]
-minimising ``det Y^-1``; consistent for any correlation, and never more confident than the data allow.
+Each robot shares its estimates as it uses them, after this fusion, with its map shares
+(:class:`~motlee_graph.transport.messages.AlignmentEntry`); a shared covariance grows by the sender's drift rate
+until it is used. These *routes* share information with the direct estimate and with each other (the same
+maps and detections feed both directions of a pair, and a shared estimate may already hold the receiver's
+own), with a correlation nobody knows, so they are fused by **covariance intersection**: in the tangent space
+at the first estimate, ``Y = w S_a^-1 + (1 - w) S_b^-1`` and ``x = Y^-1 (1 - w) S_b^-1 Log(inv(a) b)``, w in
+[0, 1] minimising ``det Y^-1``; consistent for any correlation, and never more confident than the data allow.
 
 The decision for one pair (:func:`team_estimate`), with ``agree(a, b)``: the squared Mahalanobis distance of
 ``Log(inv(a) b)`` under the sum of both covariances (a's mapped into the difference's tangent) is within
@@ -294,7 +294,8 @@ class TeamAlignment:
         return refined, restarts
 
     def entries(self, stamp: float, own: Mapping[str, AlignmentEstimate]) -> tuple[AlignmentEntry, ...]:
-        """This robot's own smoothed estimates, to share with its map share at ``stamp``."""
+        """This robot's smoothed estimates ``own`` (as the tracker uses them: after :meth:`refine`), to share with
+        its map share at ``stamp``."""
         out = []
         for neighbor, estimate in own.items():
             if not estimate.smoothed or not _usable(estimate.tracker_covariance) or estimate.covariance_rate is None:

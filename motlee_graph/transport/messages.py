@@ -6,7 +6,7 @@ Robots talk to each other only through these:
   the sender's tracks, already transformed into the receiver's local frame (one batch per frame and
   receiver, so that its arrays are stacked per track).
 * :class:`MapShare` — the sender's local landmark map and its odometry, sent at the map-sharing rate, for
-  frame alignment, with the sender's own estimates of its frame alignments (:class:`AlignmentEntry`), from
+  frame alignment, with the sender's estimates of its frame alignments (:class:`AlignmentEntry`), from
   which receivers estimate the team's alignments jointly (:mod:`motlee_graph.alignment.team`).
 * :class:`Hello` — announces a (re)started robot, so that neighbours re-share their tracks and maps.
 
@@ -155,9 +155,10 @@ class LandmarkEntry:
 
 @dataclass(frozen=True)
 class AlignmentEntry:
-    """The sender k's own estimate of ``T_k^j`` (``transform``: maps points from k's local frame into
-    neighbour j's) at ``stamp`` [s], from its smoother alone: ``covariance`` Sigma_k^j (3x3, right
-    perturbation, x y theta) and ``rate``, the covariance it gains per second until its next estimate [per s].
+    """The sender k's estimate of ``T_k^j`` (``transform``: maps points from k's local frame into neighbour
+    j's) at ``stamp`` [s], its smoother's fused with the team's (:mod:`motlee_graph.alignment.team`):
+    ``covariance`` Sigma_k^j (3x3, right perturbation, x y theta) and ``rate``, the covariance it gains per
+    second until its next estimate [per s].
     ``trusted``: whether k relies on it (validated or uncontested)."""
 
     neighbor: str
@@ -180,7 +181,7 @@ class MapShare:
 
     ``odometry``/``odometry_covariance`` are the sender's ``T_local_body`` and its right-perturbation
     covariance Sigma; receivers use how Sigma grows to model how the frame alignment drifts.
-    ``alignments`` are the sender's own (smoothed) estimates of its alignments to its neighbours, one per
+    ``alignments`` are the sender's smoothed estimates of its alignments to its neighbours, one per
     neighbour at most.
     """
 
