@@ -183,6 +183,31 @@ def test_known_false_positives_misses_and_switches(tmp_path):
     assert result.team.idf1 == pytest.approx((result.robot("a").mot.idf1 + 1.0) / 2)
 
 
+def test_team_id_agreement_counts_pairs_of_robots_naming_an_object_alike(tmp_path):
+    """Three robots track two people for 20 frames. p1: a and b share the id "x" throughout, c calls it "y" in
+    the first 10 frames and "x" after; p2: all three agree, except that b does not see it in frames 0-4.
+    Pairs per frame: p1 3 (agreeing: 1 while c differs, 3 after), p2 3 (1 pair, a-c, in frames 0-4)."""
+
+    def tracks(robot, k):
+        out = [("y" if robot == "c" and k < 10 else "x", walker(k))]
+        if not (robot == "b" and k < 5):
+            out.append(("z", walker(k, 10.0)))
+        return out
+
+    scene = Scene(frames=20, robots=("a", "b", "c"), objects=people, tracks=tracks)
+    result = evaluate(*write_logs(tmp_path, scene))
+    pairs = 20 * 3 + 15 * 3 + 5 * 1
+    agreeing = 10 * 1 + 10 * 3 + 15 * 3 + 5 * 1
+    assert result.team.id_agreement_pairs == pairs
+    assert result.team.id_agreement == pytest.approx(agreeing / pairs)
+    assert result.to_dict(include_series=False)["tracking"]["team"]["id_agreement"] == pytest.approx(agreeing / pairs)
+
+
+def test_team_id_agreement_is_undefined_for_one_robot(tmp_path):
+    result = evaluate(*write_logs(tmp_path, Scene(frames=5, robots=("a",), objects=people, tracks=perfect_tracks)))
+    assert result.team.id_agreement_pairs == 0 and math.isnan(result.team.id_agreement)
+
+
 def test_tracks_near_uncounted_objects_are_ignored(tmp_path):
     def objects(k):
         return [

@@ -34,7 +34,8 @@ versions, other tools) are judged by their frames alone.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -250,7 +251,7 @@ def _score_robot(
     frame_period: float,
     odometry_copies_missing: int,
 ) -> RobotEvaluation:
-    accumulator, frames_missing, ignored = _accumulate(robot, truth, tracks, object_numbers, match_distance)
+    accumulator, frames_missing, ignored, names = _accumulate(robot, truth, tracks, object_numbers, match_distance)
     summary = mot_summary(accumulator, robot)
     counts = frame_event_counts(accumulator.mot_events, len(truth))
     if int(counts.objects.sum()) != summary["num_objects"]:
@@ -290,7 +291,38 @@ def _score_robot(
         frames_missing=int(frames_missing),
         tracks_ignored=int(ignored),
         odometry_copies_missing=odometry_copies_missing,
+        matched_ids=_matched_ids(accumulator.mot_events, names),
     )
+
+
+def _matched_ids(events, names: Mapping[int, str]) -> Mapping[tuple[int, int], str]:
+    """The track id that CLEAR MOT paired with each object in each frame: ``{(frame, object number): id}``
+    from the MATCH and SWITCH events of a motmetrics event table."""
+    paired = events[events["Type"].isin(("MATCH", "SWITCH"))]
+    frames = paired.index.get_level_values("FrameId")
+    return {
+        (int(frame), int(obj)): names[int(hyp)]
+        for frame, obj, hyp in zip(frames, paired["OId"], paired["HId"], strict=True)
+    }
+
+
+def team_id_agreement(per_robot: Sequence[RobotEvaluation]) -> tuple[float, int]:
+    """How often robots name an object alike: over every frame, every object and every pair of robots that
+    both have a track paired with it (CLEAR MOT's pairing, :attr:`RobotEvaluation.matched_ids`), the fraction
+    of pairs whose two tracks carry the same id; with the number of such pairs (NaN and 0 when there are none).
+    A track handed over from robot to robot keeps its id only where the KCF's exchange carries it."""
+    names_by_key: dict[tuple[int, int], list[str]] = {}
+    for robot in per_robot:
+        for key, name in robot.matched_ids.items():
+            names_by_key.setdefault(key, []).append(name)
+    pairs = agreeing = 0
+    for names in names_by_key.values():
+        if len(names) < 2:
+            continue
+        counts = Counter(names).values()
+        pairs += len(names) * (len(names) - 1) // 2
+        agreeing += sum(c * (c - 1) // 2 for c in counts)
+    return (agreeing / pairs if pairs else float("nan")), pairs
 
 
 def _accumulate(
@@ -301,7 +333,8 @@ def _accumulate(
     match_distance: float,
 ) -> tuple[motmetrics.MOTAccumulator, int, int]:
     """The CLEAR MOT events of ``robot``'s tracks frame by frame, with the number of LOG frames without
-    tracks in OUT and of tracks ignored near don't-care objects."""
+    tracks in OUT, of tracks ignored near don't-care objects, and the track id of each of motmetrics'
+    hypothesis numbers."""
     accumulator = motmetrics.MOTAccumulator(auto_id=False)
     hypothesis_numbers: dict[str, int] = {}  # motmetrics needs numeric ids
     frames_missing = 0
@@ -323,7 +356,7 @@ def _accumulate(
         accumulator.update(
             np.array(object_ids, dtype=np.int64), np.array(hypothesis_ids, dtype=np.int64), match.distances, index
         )
-    return accumulator, frames_missing, ignored
+    return accumulator, frames_missing, ignored, {number: name for name, number in hypothesis_numbers.items()}
 
 
 def _window_stats(series, window_seconds: float) -> WindowStats:
@@ -345,6 +378,7 @@ def _mean(values) -> float:
 
 
 def _team(per_robot: list[RobotEvaluation]) -> TeamEvaluation:
+    agreement, pairs = team_id_agreement(per_robot)
     windows = np.array([r.window.mota for r in per_robot], dtype=float).reshape(len(per_robot), -1)
     defined = np.isfinite(windows)
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -366,6 +400,8 @@ def _team(per_robot: list[RobotEvaluation]) -> TeamEvaluation:
         window_end_stamps=per_robot[0].window.end_stamps if per_robot else (),
         window_mota=tuple(float(v) for v in team_series),
         frames_missing=sum(r.frames_missing for r in per_robot),
+        id_agreement=agreement,
+        id_agreement_pairs=pairs,
     )
 
 

@@ -8,7 +8,8 @@ statistic over no messages) are NaN; :meth:`EvaluationResult.to_dict` writes eve
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, is_dataclass
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 
 from .alignment import NEES_BOUND, AlignmentStats
 
@@ -73,6 +74,9 @@ class RobotEvaluation:
             which the robot reports no tracks (all its counted objects are misses).
         tracks_ignored: track reports removed by the don't-care rule (summed over frames).
         odometry_copies_missing: LOG frames whose ``/<robot>/odometry`` has no copy in OUT.
+        matched_ids: the id of the track CLEAR MOT paired with each counted object, ``{(LOG frame index,
+            object number): track id}`` (object numbers are shared by the robots of one evaluation); for the
+            team's id agreement, left out of the JSON.
     """
 
     robot: str
@@ -81,12 +85,15 @@ class RobotEvaluation:
     frames_missing: int
     tracks_ignored: int
     odometry_copies_missing: int
+    matched_ids: Mapping[tuple[int, int], str] = field(default_factory=dict, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
 class TeamEvaluation:
     """Team figures: means over robots of MOTA, MOTP, IDF1 and of each robot's window mean and window minimum;
-    sums over robots of the counts. ``window_mota`` is the per-window mean over robots, for plotting."""
+    sums over robots of the counts. ``window_mota`` is the per-window mean over robots, for plotting.
+    ``id_agreement``: of every pair of robots that both track an object in a frame, the fraction whose tracks
+    carry the same id (over ``id_agreement_pairs`` such pairs; NaN when there are none)."""
 
     robots: int
     mota: float
@@ -102,6 +109,8 @@ class TeamEvaluation:
     window_end_stamps: tuple[float, ...]
     window_mota: tuple[float, ...]
     frames_missing: int
+    id_agreement: float = float("nan")
+    id_agreement_pairs: int = 0
 
 
 @dataclass(frozen=True)

@@ -62,6 +62,7 @@ TABLE_METRICS = (
     "mota",
     "idf1",
     "switches",
+    "id_agreement",
     "translation_median",
     "heading_median_deg",
     "nees_mean",

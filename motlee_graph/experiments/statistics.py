@@ -32,7 +32,8 @@ class RunMetrics:
     """The headline numbers of one run (or their mean or median over runs, then every field is a float).
 
     Team tracking (means over robots; counts summed over robots): ``mota``, ``idf1``, ``motp`` [m],
-    ``false_positives``, ``misses``, ``switches``; 10 s sliding-window MOTA ``window_mean_mota`` and
+    ``false_positives``, ``misses``, ``switches``; ``id_agreement``, the fraction of pairs of robots tracking an
+    object in a frame whose tracks carry the same id; 10 s sliding-window MOTA ``window_mean_mota`` and
     ``window_min_mota``. Alignment, pooled over every message of every ordered pair: ``translation_median``,
     ``translation_p95`` [m], ``heading_median_deg``, ``heading_p95_deg`` [deg], ``nees_mean`` and
     ``nees_fraction_under_bound`` (NEES < 7.815), over ``alignment_messages`` messages. ``wall_time`` [s] is
@@ -45,6 +46,7 @@ class RunMetrics:
     false_positives: float
     misses: float
     switches: float
+    id_agreement: float
     window_mean_mota: float
     window_min_mota: float
     translation_median: float
@@ -66,6 +68,7 @@ class RunMetrics:
             false_positives=team.false_positives,
             misses=team.misses,
             switches=team.switches,
+            id_agreement=team.id_agreement,
             window_mean_mota=team.window_mean,
             window_min_mota=team.window_min,
             translation_median=alignment.translation_median,
