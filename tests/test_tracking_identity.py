@@ -5,7 +5,8 @@ outcome, with the expected ids asserted.
 * the decaying velocity of lost tracks, which gives a returning person back their own id next to another
   lost track (:class:`motlee_graph.tracking.motion.DecayingVelocity`);
 * the likelihood-ratio track score with online clutter statistics (:mod:`motlee_graph.tracking.scoring`):
-  a burst of clutter does not confirm where clutter is dense, a person does;
+  a burst of clutter does not confirm where clutter is dense, a person does, even where new tracks start
+  below the drop bound;
 * re-identification by likelihood ratio: a false alarm far from a lost track does not take it over;
 * a crossing keeps both ids.
 """
@@ -137,6 +138,23 @@ def test_a_burst_of_clutter_does_not_confirm_where_clutter_is_dense_and_a_person
     burst_ids, person_ids = outcomes["score"]
     assert burst_ids == set() and len(person_ids) == 1
     assert outcomes["hits"][0]  # the fixed count confirms the burst
+
+
+def test_a_person_is_confirmed_although_new_tracks_start_below_the_drop_bound():
+    """Ten false alarms a frame and no person for 30 s: the learnt odds of a new target against a false alarm
+    put a new track's start score below Wald's lower bound (an absolute bound would drop every new track at
+    once, the trap of a real detector). The drop is a fall from the track's best score, so a person walking
+    into view is still confirmed within a second, and the false alarms are not."""
+    rng = np.random.default_rng(11)
+    tracker = KCFTracker("alpha", config())
+    for k in range(300):
+        frame(tracker, k, _clutter(rng, 10))
+    assert reported(tracker) == {}
+    assert tracker.scorer.start_score() < tracker.scorer.drop_at
+    for j in range(10):
+        frame(tracker, 300 + j, [walker([2.0, -2.0], [0.0, 1.0], j), *_clutter(rng, 10)])
+    person = [p for p in reported(tracker).values() if np.hypot(*(p - walker([2.0, -2.0], [0.0, 1.0], 9))) < 0.5]
+    assert len(person) == 1 and len(reported(tracker)) == 1
 
 
 def test_detector_statistics_estimate_clutter_density_and_detection_probability():

@@ -69,8 +69,9 @@ class TrackerConfig:
     observed frames. "score": by Wald's sequential test on its
     log-likelihood-ratio track score (target against false alarm; :mod:`motlee_graph.tracking.scoring`),
     ``L = ln(beta_NT / beta_FA) + sum_k ln(P_D N(z_k; H x_k^+, S_k) / beta_FA)``, ``+ ln(1 - P_D)`` per frame
-    nobody observed it, confirmed at ``L >= ln((1 - beta) / alpha)`` and dropped at ``L <= ln(beta / (1 -
-    alpha))`` (alpha ``score_false_confirm``, beta ``score_true_drop``); the clutter density beta_FA
+    nobody observed it, confirmed at ``L >= ln((1 - beta) / alpha)`` and dropped once it has fallen
+    ``ln((1 - alpha) / beta)`` below its running maximum (alpha ``score_false_confirm``, beta
+    ``score_true_drop``); the clutter density beta_FA
     [1/m^2], the new-target density beta_NT and the detection probability P_D are estimated online from the
     robot's own association statistics. On the simulated families "score" gains (clutter: team MOTA 0.87
     against 0.75), but on MRCLAM dataset 6 it confirms nothing: while no track is confirmed, every detection
@@ -369,6 +370,10 @@ class TrustConfig:
     relocalization_ratio: float = 2.0
     """...and this many times the support of the current estimate, and this many times the support of its
     runner-up (the best alignment of the other pairs, when that one is as credible)..."""
+    relocalization_chance_test: bool = True
+    """A winner must also explain ``relocalization_ratio`` times the pairs of the best fit the same search
+    finds on the window with the neighbour's detections shifted by half the window in time (where every fit is
+    chance), unless the landmark maps agree with it: the bar rises with the crowd, estimated from the data."""
     relocalization_min_simultaneous: int = 3
     """...and at least this many stamps at which two or more pairs agree at once (two objects fix the
     transform; one object's straight walk can be laid onto another's by many transforms), unless

@@ -14,7 +14,7 @@ Row t holds track t:
   its covariance the last time some robot observed it (the observation-centric re-update on return,
   :mod:`.identity`); ``own_seen``: this robot measured it in its last frame;
 * ``scores``: the sequential log-likelihood ratio of the track (target against false alarm, :mod:`.scoring`)
-  since its last (re)acquisition;
+  since its last (re)acquisition, and ``score_peaks`` its running maximum since then;
 * ``bias_sensitivity`` (n, k, 4, 3): the consider part of the state's error, one slot per neighbour in
   ``bias_senders``. The state's error is ``e + sum_s S_s u_s``, with ``e ~ N(0, P)`` and ``u_s ~ N(0, I_3)``
   the unit alignment error of neighbour s (``xi_s = L_s u_s``, see ``TrackExchange.bias_loadings``), so
@@ -48,6 +48,7 @@ _FIELDS = (
     "seen_stamps",
     "own_seen",
     "scores",
+    "score_peaks",
 )
 
 
@@ -79,6 +80,7 @@ class TrackBank:
     seen_stamps: np.ndarray = field(default_factory=lambda: np.zeros(0))
     own_seen: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    score_peaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -104,6 +106,7 @@ class TrackBank:
         them at its detections); ``scores``: their initial track scores."""
         n = len(ids)
         start = len(self.ids)
+        scores = np.broadcast_to(np.asarray(scores, dtype=float), (n,))
         self.ids.extend(ids)
         states = np.asarray(states, dtype=float).reshape(n, 4)
         covariances = np.asarray(covariances, dtype=float).reshape(n, 4, 4)
@@ -125,7 +128,8 @@ class TrackBank:
             "seen_covariances": covariances[:, :2, :2].copy(),
             "seen_stamps": np.full(n, created),
             "own_seen": np.full(n, own_seen),
-            "scores": np.broadcast_to(np.asarray(scores, dtype=float), (n,)).copy(),
+            "scores": scores.copy(),
+            "score_peaks": scores.copy(),
         }
         for name in _FIELDS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))

@@ -11,9 +11,14 @@ Score of a track, in the robot's local frame (positions [m], densities [1/m^2]):
 * each later frame adds ``ln(P_D N(z; H x^+, S) / beta_FA)`` when some robot observed it, z the team's
   measurement of the frame (the KCF sums' ``W^-1 w``, covariance R = W^-1; innovation covariance
   ``S = H P^+ H^T + R``), and ``ln(1 - P_D)`` when nobody did;
-* Wald's sequential test decides: confirmed at ``L >= ln((1 - beta) / alpha)``, dropped at
-  ``L <= ln(beta / (1 - alpha))``, with alpha = ``score_false_confirm`` (a false track confirmed) and beta =
-  ``score_true_drop`` (a true track dropped).
+* the thresholds of Wald's sequential test decide, with alpha = ``score_false_confirm`` (a false track
+  confirmed) and beta = ``score_true_drop`` (a true track dropped): confirmed at ``L >= ln((1 - beta) /
+  alpha)``, dropped once the score has fallen ``ln((1 - alpha) / beta)`` below its running maximum since the
+  track's (re)acquisition, ``L <= max L + ln(beta / (1 - alpha))`` (a CUSUM-style deletion, the usual practice
+  for track scores). The fall, not the level, drops a track because the start ``ln(beta_NT / beta_FA)`` is
+  itself far below Wald's lower bound wherever new targets are rarer than false alarms (a real detector's
+  case): an absolute lower bound would drop every new track on its first frame, so that nothing is ever
+  confirmed, no birth is ever counted and the estimated ``beta_NT`` stays at its floor.
 
 So a track started at clutter dies fast where clutter is dense (each hit gains less, the start is lower)
 and a well-predicted return is confirmed again at once. :class:`DetectorStatistics` holds the estimates.
@@ -163,7 +168,7 @@ class TrackScorer:
 
     def decisions(self, bank: TrackBank) -> tuple[np.ndarray, np.ndarray]:
         """The (n,) rows the sequential test confirms and drops."""
-        return bank.scores >= self.confirm_at, bank.scores <= self.drop_at
+        return bank.scores >= self.confirm_at, bank.scores <= bank.score_peaks + self.drop_at
 
     def update(self, bank: TrackBank, frame, rows: np.ndarray) -> None:
         """Add this frame's evidence to the scores of ``rows`` (bool, unconfirmed live tracks not restarted this
@@ -180,3 +185,4 @@ class TrackScorer:
             bank.scores[hit] += self.hit_scores(log_likelihoods(innovation, total))
         miss = rows & ~frame.observed
         bank.scores[miss] += math.log(1.0 - self.statistics.detection_probability)
+        bank.score_peaks[rows] = np.maximum(bank.score_peaks[rows], bank.scores[rows])

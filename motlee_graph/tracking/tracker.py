@@ -171,7 +171,8 @@ class KCFTracker:
 
     def _reacquire(self, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
         """Restart lost ``row`` at a measurement, scored by its return's likelihood ratio (:mod:`.scoring`)."""
-        self.bank.scores[row] = self.scorer.return_score(self.bank, row, point, covariance)
+        score = self.scorer.return_score(self.bank, row, point, covariance)
+        self.bank.scores[row] = self.bank.score_peaks[row] = score
         self.initiator.reacquire(self.bank, row, point, covariance, self._frame.stamp)
         self._frame.restarted(row)
 
