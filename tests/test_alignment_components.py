@@ -156,3 +156,38 @@ def test_a_validated_estimate_yields_to_a_far_alternative_only_with_the_support_
     assert trust._distinct(winner, Hypothesis(swap, 20, 0.2, 5))
     trust.config = TrustConfig(relocalization_established_ratio=0.0)
     assert trust._displaces_established(Hypothesis(swap, 30, 0.2, 10))
+
+
+def _crowd_window(trust, rng, shared: bool):
+    """8 s at 10 Hz of 16 people walking in a 10 m square in front of robot i; robot j sees them too
+    (``shared``) or 16 other people in the same place."""
+    start, velocity = rng.uniform(0, 10, (2, 16, 2)), rng.normal(0, 1.0, (2, 16, 2))
+    for k in range(80):
+        people = start + velocity * 0.1 * k
+        own = people[0] + rng.normal(0, 0.05, (16, 2))
+        seen_by_j = people[0] if shared else people[1]
+        theirs = np.array([TRUTH.transformFrom(p) for p in seen_by_j]) + rng.normal(0, 0.05, (16, 2))
+        trust.observe(0.1 * k, own, theirs)
+
+
+def test_a_winner_must_beat_the_best_chance_fit_of_the_same_crowd():
+    """``relocalization_chance_test``: where robot j sees the same 16 people, the search's winner explains
+    many times the pairs of the best fit on the window decorrelated in time and passes; where j sees 16 other
+    people, the winner is itself a chance fit (with several stamps of two pairs at once, so
+    ``relocalization_min_simultaneous`` alone would let it through) and fails."""
+    from motlee_graph.alignment.relocalization import ransac_concurrent
+
+    outcomes = {}
+    for shared in (True, False):
+        rng = np.random.default_rng(4)
+        smoother = _smoother(gtsam.Pose2())
+        smoother.start(0.0, gtsam.Pose2(), np.eye(3) * 1e-6)
+        landmarks = LandmarkPairs(CorrespondenceConfig(), smoother)
+        trust = AlignmentTrust(TrustConfig(), smoother, landmarks, smoother.stats, prior_known=True)
+        _crowd_window(trust, rng, shared)
+        best = ransac_concurrent(trust.window.pairs(), 0.4, 200, np.random.default_rng(0))
+        outcomes[shared] = (best, trust._beats_chance(best))
+    true_fit, passed = outcomes[True]
+    assert np.abs(gtsam.Pose2.Logmap(true_fit.transform.between(TRUTH))).max() < 0.05 and passed
+    chance_fit, passed = outcomes[False]
+    assert chance_fit.simultaneous >= TrustConfig().relocalization_min_simultaneous and not passed

@@ -261,6 +261,15 @@ class ConcurrentWindow:
     def newest_stamp(self) -> float:
         return self._frames[-1][0]
 
+    def decorrelated_pairs(self) -> _Candidates:
+        """:func:`candidate_pairs` of the window with the second robot's detections shifted by half the window's
+        frames (cyclically): ``(A_k, B_{(k + n/2) mod n})``. Under any transform, what these pairs support is
+        chance (the people have moved on), so the best fit a search finds on them measures how well a wrong
+        alignment can explain this window's crowd: more, where more people walk near each other."""
+        frames = [(a, b) for _, a, b in self._frames]
+        shift = len(frames) // 2
+        return _Candidates.from_frames([(a, frames[(k + shift) % len(frames)][1]) for k, (a, _) in enumerate(frames)])
+
     def pairs(self, after: float = -np.inf) -> _Candidates:
         """:func:`candidate_pairs` of the window's frames with stamps after ``after``."""
         if self._expired or self._arrived:

@@ -404,12 +404,38 @@ class AlignmentTrust:
                 self._established,
             )
             return
+        if not self._beats_chance(best):
+            return
         runner_up = best.runner_up
         rival = runner_up is not None and self._distinct(best, runner_up)
         if rival and self._simultaneous_or_maps(runner_up, cfg.relocalization_runner_up_simultaneous):
             if best.support < cfg.relocalization_ratio * runner_up.support:
                 return  # another alignment, as credible, pairs other detections almost as well: wait for more
         self._candidate = (best, self.window.newest_stamp)  # confirmed on detections after the newest used
+
+    def _beats_chance(self, best: Hypothesis) -> bool:
+        """Whether ``best`` explains ``relocalization_ratio`` times the pairs of the best chance fit: the same
+        search on the window with the neighbour's detections shifted by half the window in time
+        (:meth:`~.relocalization.ConcurrentWindow.decorrelated_pairs`), where no alignment is right. In a
+        crowd, a wrong alignment finds several simultaneous pairs by chance; among a few people it finds none,
+        so this asks more of a winner exactly where more people walk. Agreeing landmark maps are independent
+        evidence and pass without it."""
+        cfg = self.config
+        if not cfg.relocalization_chance_test or self._maps_agree(best.transform):
+            return True
+        chance = ransac_concurrent(
+            self.window.decorrelated_pairs(), cfg.relocalization_threshold, cfg.relocalization_iterations, self._rng
+        )
+        if chance is None or best.support >= cfg.relocalization_ratio * chance.support:
+            return True
+        logger.debug(
+            "%s: winner (support %d) short of %g times the best chance fit (%d)",
+            self._smoother.name,
+            best.support,
+            cfg.relocalization_ratio,
+            chance.support,
+        )
+        return False
 
     def _distinct(self, best: Hypothesis, other: Hypothesis) -> bool:
         """Whether ``other`` is another alignment than ``best``, not the same one drifted: the median distance

@@ -88,6 +88,7 @@ alignment:
       relocalization_startup_search: true
       relocalization_min_support: 15
       relocalization_ratio: 2.0
+      relocalization_chance_test: true
       relocalization_min_simultaneous: 3
       relocalization_runner_up_simultaneous: 5
       relocalization_confirm_support: 5
