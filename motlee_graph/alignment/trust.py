@@ -22,6 +22,9 @@ one smoother state. The state machine:
   against an unvalidated estimate unless the landmark maps agree with it, ratio times the estimate's
   simultaneous stamps (two pairs at once). A credible winner with ``relocalization_min_support`` pairs,
   ``relocalization_min_simultaneous`` simultaneous stamps (or agreeing maps) and ratio times the pairs of its
+  best chance fit (the same search on the window with the neighbour's detections shifted by half the window in
+  time, where every fit is chance: in a crowd that finds tens of pairs, among a few people none; agreeing maps
+  pass without it) and ratio times the pairs of its
   runner-up (the best alignment of the other pairs, if that one has ``relocalization_runner_up_simultaneous``
   simultaneous stamps or agreeing maps and is distinct: two people
   walking side by side fit the 180-degree swap too; a runner-up that moves the window's detections by at most
