@@ -218,3 +218,32 @@ def test_decaying_velocity_keeps_a_covariance_and_composes_over_steps():
     np.testing.assert_allclose(ps, p1, atol=1e-12)
     np.testing.assert_allclose(x1[0, 0], 3.0 * (1 - np.exp(-1 / 3)))
     assert np.all(np.linalg.eigvalsh(p1[0]) > 0)
+
+
+# ------------------------------------------------------------------------------------ team-level identity
+
+
+def test_robots_that_tracked_a_person_apart_converge_on_one_id_with_id_convergence_always():
+    """alpha and beta each confirm a walker under their own id before they exchange anything (as when their
+    alignment is not trusted yet); once they exchange, "always" renames beta's track to the smaller id,
+    alpha's, on both robots' reports; "tentative" leaves the established ids apart (mapped, not renamed)."""
+    names = {}
+    for mode in ("always", "tentative"):
+        trackers = {n: KCFTracker(n, config(confirmation="hits", id_convergence=mode)) for n in ("alpha", "beta")}
+        for k in range(40):
+            point = walker([0.0, 0.0], [0.5, 0.2], k)
+            for tracker in trackers.values():
+                tracker.begin_frame(k * DT, IDENTITY, ZERO3, [Detection("person", point, R)])
+            if k < 10:
+                for tracker in trackers.values():
+                    tracker.fuse([])
+                continue
+            alpha, beta = trackers["alpha"], trackers["beta"]
+            to_beta, to_alpha = alpha.exchange_for("beta", IDENTITY, None), beta.exchange_for("alpha", IDENTITY, None)
+            alpha.fuse([to_alpha])
+            beta.fuse([to_beta])
+            if k == 10:
+                assert list(reported(alpha)) == ["alpha.0"]
+        names[mode] = (list(reported(trackers["alpha"])), list(reported(trackers["beta"])))
+    assert names["always"] == (["alpha.0"], ["alpha.0"])
+    assert names["tentative"] == (["alpha.0"], ["beta.0"])

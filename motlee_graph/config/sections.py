@@ -55,6 +55,12 @@ class TrackerConfig:
     ranks by likelihood."""
     track_gate_probability: float = 0.999
     """Track-to-track association gate (positions, 2 dof) for mapping neighbours' track ids."""
+    id_convergence: Literal["tentative", "always"] = "tentative"
+    """Which local track takes the smaller id when it is first associated with a neighbour's track of another
+    id, so that the robots name the object alike (each robot applies the same rule). "tentative": only a
+    track never confirmed (it has never been reported, so no id switch results); "always": any track, at the
+    cost of one id switch in this robot's output where the track had been reported under its own id (robots
+    that saw an object before their alignment was trusted otherwise keep naming it differently)."""
     merge_distance: float = 0.3
     """Two local tracks closer than this [m] (and within the merge gate) are candidate duplicates."""
     merge_gate_probability: float = 0.9

@@ -24,9 +24,9 @@ __all__ = ["TrackMapper"]
 class TrackMapper:
     """Remembers ``links[(sender, foreign id)] = local id`` across frames, and pairs each frame's rows.
 
-    Ids converge across the team: when a foreign row is associated with a never-confirmed local track, the
-    local track takes the smaller of the two ids (both robots apply the same rule, and such tracks have never
-    been reported, so no id switch results).
+    Ids converge across the team: when a foreign row is associated with a never-confirmed local track (any
+    track, with ``id_convergence`` "always"), the local track takes the smaller of the two ids (both robots
+    apply the same rule; a never-confirmed track has never been reported, so no id switch results).
     """
 
     def __init__(self, config: TrackerConfig):
@@ -92,10 +92,12 @@ class _Pairing:
         self.pairs: list[tuple[int, int | None]] = []
 
     def converge_id(self, local_row: int, foreign_id: str) -> None:
-        """Rename a never-confirmed local track to the smaller of the two ids."""
+        """Rename the local track to the smaller of the two ids: a never-confirmed one, or any with
+        ``id_convergence`` "always"."""
         bank = self.bank
         old = bank.ids[local_row]
-        if bank.established[local_row] or foreign_id >= old or foreign_id in self.index:
+        tentative_only = self.mapper.config.id_convergence == "tentative"
+        if (tentative_only and bank.established[local_row]) or foreign_id >= old or foreign_id in self.index:
             return
         bank.ids[local_row] = foreign_id
         self.index[foreign_id] = self.index.pop(old)

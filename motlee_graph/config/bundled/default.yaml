@@ -7,6 +7,7 @@ tracker:
   gate_probability: 0.999
   association_cost: likelihood
   track_gate_probability: 0.999
+  id_convergence: tentative
   merge_distance: 0.3
   merge_gate_probability: 0.9
   merge_frames: 10
