@@ -40,6 +40,11 @@ def frozen_array(values, shape: tuple[int, ...], name: str = "array") -> np.ndar
     Raises ValueError naming ``name`` (a field, with its message and stamp when the caller knows them) when the
     values are not numbers or do not hold exactly ``prod(shape)`` of them.
     """
+    if type(values) is np.ndarray and values.dtype == np.float64 and values.shape == shape:
+        # the common case (messages built from stacked arrays): a plain copy, the same values as below
+        array = values.copy()
+        array.setflags(write=False)
+        return array
     try:
         array = np.array(values, dtype=float)
     except (TypeError, ValueError) as error:

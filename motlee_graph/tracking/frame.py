@@ -37,7 +37,11 @@ _ROW_FIELDS = {
 
 
 def _rows(n: int) -> dict[str, np.ndarray]:
-    return {name: np.full((n, *shape), fill, dtype=dtype) for name, (shape, dtype, fill) in _ROW_FIELDS.items()}
+    # np.zeros where the fill is zero: the same arrays, without np.full's Python-level work (a frame makes 11)
+    return {
+        name: np.zeros((n, *shape), dtype=dtype) if fill == 0 else np.full((n, *shape), fill, dtype=dtype)
+        for name, (shape, dtype, fill) in _ROW_FIELDS.items()
+    }
 
 
 class FrameState:

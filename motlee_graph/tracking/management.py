@@ -146,6 +146,10 @@ def lose(bank: TrackBank, rows: np.ndarray, speed_sigma: float, *, forget_veloci
     bank.covariances[rows] = covariances
 
 
+_ALL_PAIRS = 64
+"""Up to this many tracks, :class:`DuplicateMerger` tests every pair instead of querying a k-d tree."""
+
+
 class DuplicateMerger:
     """Merges pairs of live tracks that stayed on top of each other for ``merge_frames`` frames.
 
@@ -190,10 +194,15 @@ class DuplicateMerger:
             return []
         live = ~lost_rows(bank, cfg.coast_frames)
         positions = bank.states[:, :2]
-        # a k-d tree finds the pairs within the distance (n log n), the test is the exact one on them
-        found = cKDTree(positions).query_pairs(cfg.merge_distance * (1 + 1e-9), output_type="ndarray")
-        found = found[np.lexsort((found[:, 1], found[:, 0]))] if len(found) else found.reshape(0, 2)
-        a_rows, b_rows = found[:, 0], found[:, 1]
+        if len(bank) <= _ALL_PAIRS:
+            # few tracks: every pair, in row order, costs less than building a tree; the exact test below keeps
+            # the same pairs (the tree's radius has a margin, so it finds every pair that passes the test)
+            a_rows, b_rows = np.triu_indices(len(bank), 1)
+        else:
+            # a k-d tree finds the pairs within the distance (n log n), the test is the exact one on them
+            found = cKDTree(positions).query_pairs(cfg.merge_distance * (1 + 1e-9), output_type="ndarray")
+            found = found[np.lexsort((found[:, 1], found[:, 0]))] if len(found) else found.reshape(0, 2)
+            a_rows, b_rows = found[:, 0], found[:, 1]
         d = positions[a_rows] - positions[b_rows]
         close = np.einsum("ni,ni->n", d, d) <= cfg.merge_distance**2
         close &= live[a_rows] & live[b_rows] & ~(own_measured[a_rows] & own_measured[b_rows])

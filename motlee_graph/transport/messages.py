@@ -27,6 +27,10 @@ __all__ = ["AlignmentEntry", "Hello", "LandmarkEntry", "MapShare", "TrackExchang
 
 def _frozen_rows(values, n: int, dtype, name: str) -> np.ndarray:
     """A read-only copy of ``values`` as ``dtype``, exactly of shape (n,); ValueError naming ``name`` if not."""
+    if type(values) is np.ndarray and values.dtype == dtype and values.shape == (n,):
+        array = values.copy()  # the common case: the same copy as below, without the conversion
+        array.setflags(write=False)
+        return array
     try:
         array = np.array(values, dtype=dtype)
     except (TypeError, ValueError) as error:
