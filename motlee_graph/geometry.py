@@ -194,7 +194,7 @@ def transform_points_with_covariance(
     covariances = rot @ point_covariances @ rot.T
     if pose_covariance is not None:
         jacobians = pose_jacobians(rot, points)
-        covariances = covariances + jacobians @ pose_covariance @ np.swapaxes(jacobians, 1, 2)
+        covariances = covariances + jacobians @ pose_covariance @ jacobians.swapaxes(1, 2)
     return transformed, symmetrize(covariances)
 
 

@@ -102,9 +102,14 @@ def gnn_assign(costs: np.ndarray, gate: float) -> list[tuple[int, int]]:
     admissible = costs <= gate
     if not admissible.any():
         return []
+    per_row, per_col = admissible.sum(axis=1), admissible.sum(axis=0)
+    if per_row.max() == 1 and per_col.max() == 1 and costs[admissible].max() < _BLOCKED:
+        # No row or column has a choice (the usual frame): every admissible pair is in the optimum, which is
+        # unique (any other one takes at least two blocked pairs), and in row order as the solver returns it.
+        return [(int(i), int(j)) for i, j in zip(*np.nonzero(admissible), strict=True)]
     # Only rows/columns with an admissible pair take part; blocked pairs get a huge cost.
-    rows = np.flatnonzero(admissible.any(axis=1))
-    cols = np.flatnonzero(admissible.any(axis=0))
+    rows = np.flatnonzero(per_row)
+    cols = np.flatnonzero(per_col)
     sub = np.where(admissible[rows][:, cols], costs[rows][:, cols], _BLOCKED)
     r, c = linear_sum_assignment(sub)
     keep = sub[r, c] < _BLOCKED

@@ -117,7 +117,7 @@ def _coupled_rows(
     if not (coupled and coupling_sigma is not None and alignment_covariance is not None and n):
         return np.full(n, coupled)
     jac = pose_jacobians(rotation(alignment.theta()), states[:, :2])
-    projected = jac @ alignment_covariance @ np.swapaxes(jac, 1, 2)
+    projected = jac @ alignment_covariance @ jac.swapaxes(1, 2)
     return np.linalg.eigvalsh(projected)[:, -1] <= coupling_sigma**2
 
 

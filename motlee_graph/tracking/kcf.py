@@ -75,8 +75,8 @@ def kcf_update(
         ph = po[:, :, :2]  # P H^T, (n, 4, 2)
         inner = solve_2x2_inverse(w) + po[:, :2, :2]  # W^-1 + H P H^T
         gain = ph @ solve_2x2_inverse(inner)  # (n, 4, 2)
-        mo = po - gain @ np.swapaxes(ph, 1, 2)
-        m[observed] = 0.5 * (mo + np.swapaxes(mo, 1, 2))
+        mo = po - gain @ ph.swapaxes(1, 2)
+        m[observed] = 0.5 * (mo + mo.swapaxes(1, 2))
         xo = prior_states[observed]
         # M (y - Y x^+) = M H^T (w - W H x^+)
         residual = info_vectors[observed] - np.einsum("nij,nj->ni", w, xo[:, :2])

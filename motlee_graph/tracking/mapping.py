@@ -166,7 +166,7 @@ class _Pairing:
             points = np.einsum("nij,nj->ni", covs, exchange.info_vectors[rows])
             if exchange.bias_loadings is not None:
                 loadings = exchange.bias_loadings[rows]
-                covs = covs + loadings @ np.swapaxes(loadings, 1, 2)
+                covs = covs + loadings @ loadings.swapaxes(1, 2)
             for m, f in assign_gated(points, covs, self.bank.states[free, :2], self.total[free], gate):
                 self.pair(int(rows[m]), int(free[f]))
                 remapped.add(int(rows[m]))

@@ -92,8 +92,8 @@ def transform_tracks(
         k = np.zeros((len(states), 4, 3))
         k[:, :2] = pose_jacobians(rot, states[:, :2])
         k[:, 2:, 2] = pose_jacobians(rot, states[:, 2:])[:, :, 2]  # the heading error rotates the velocity too
-        out_cov = out_cov + k @ alignment_covariance @ np.swapaxes(k, 1, 2)
-    return out_states, 0.5 * (out_cov + np.swapaxes(out_cov, 1, 2))
+        out_cov = out_cov + k @ alignment_covariance @ k.swapaxes(1, 2)
+    return out_states, 0.5 * (out_cov + out_cov.swapaxes(1, 2))
 
 
 def information_form(points: np.ndarray, covariances: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -177,7 +177,7 @@ class OwnDetections:
             _, covariances = to_local_frame(odometry_pose, odometry_covariance, body_points, body_covariances)
         elif self.mode == "recent":
             jac = landmark_drift_jacobian(points)
-            covariances = noise + jac @ drift @ np.swapaxes(jac, 1, 2)
+            covariances = noise + jac @ drift @ jac.swapaxes(1, 2)
         else:
             covariances = noise
         return LocalDetections(points, covariances, noise)

@@ -65,7 +65,7 @@ class ConstantVelocity:
         _, a, q = self._cached
         predicted = states @ a.T
         cov = a @ covariances @ a.T + q
-        return predicted, 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        return predicted, 0.5 * (cov + cov.swapaxes(1, 2))
 
 
 class DecayingVelocity(ConstantVelocity):
