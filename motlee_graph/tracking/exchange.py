@@ -189,6 +189,12 @@ class Intake:
         if exchange.observed[row]:
             self.fused[exchange.sender].append(row)
 
+    def take_rows(self, exchange: TrackExchange, rows: list[int]) -> None:
+        """:meth:`take` for each of ``rows``, in order."""
+        self.mapped[exchange.sender].update(rows)
+        observed = exchange.observed.tolist()
+        self.fused[exchange.sender].extend(row for row in rows if observed[row])
+
     def adopt(self, local_row: int) -> None:
         self.adopted.append(local_row)
         self.lost_before = np.append(self.lost_before, False)

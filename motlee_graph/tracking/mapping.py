@@ -108,25 +108,28 @@ class _Pairing:
 
     def free(self) -> np.ndarray:
         """Live local rows not paired yet."""
-        return np.array([r for r in np.flatnonzero(~self.lost) if r not in self.used], dtype=int)
+        return np.array([r for r in np.flatnonzero(~self.lost).tolist() if r not in self.used], dtype=int)
 
     def links(self) -> tuple[list[tuple[int, int]], list[tuple[int, int]], list[int]]:
         """The coupled rows by what their id points to: a live local row, a lost one, or none (not lost)."""
-        exchange, coupled = self.exchange, self.exchange.coupled
+        exchange, coupled, index = self.exchange, self.exchange.coupled, self.index
+        # per-row flags as lists: the loop runs once per row and neighbour, where numpy scalars cost most
+        coupled = None if coupled is None else coupled.tolist()
+        lost, sender_lost, link_of = self.lost.tolist(), self.sender_lost.tolist(), self.mapper.links.get
         linked: list[tuple[int, int]] = []
         to_lost: list[tuple[int, int]] = []
         unknown: list[int] = []
         for row, foreign_id in enumerate(exchange.ids):
             if coupled is not None and not coupled[row]:
                 continue  # the sender's alignment is too uncertain to associate this row
-            local_id = self.mapper.links.get((exchange.sender, foreign_id))
-            if local_id is None and foreign_id in self.index:
+            local_id = link_of((exchange.sender, foreign_id))
+            if local_id is None and foreign_id in index:
                 local_id = foreign_id
-            local_row = self.index.get(local_id) if local_id is not None else None
+            local_row = index.get(local_id) if local_id is not None else None
             if local_row is None:
-                if not self.sender_lost[row]:
+                if not sender_lost[row]:
                     unknown.append(row)
-            elif self.lost[local_row]:
+            elif lost[local_row]:
                 to_lost.append((row, local_row))
             else:
                 linked.append((row, local_row))
@@ -144,13 +147,18 @@ class _Pairing:
         consistent = np.einsum("ni,nij,nj->n", delta, s_inv, delta) <= gate
         consistent |= self.sender_lost[rows] | reinitialised[local_rows]
         broken: list[int] = []
-        for (row, local_row), ok in zip(linked, consistent, strict=True):
-            if ok and local_row not in self.used:
-                self.pair(row, local_row)
+        # self.pair inlined, and flags as lists: this loop runs once per linked row and neighbour
+        sender, foreign_ids, local_ids = exchange.sender, exchange.ids, bank.ids
+        links, used, sender_lost = self.mapper.links, self.used, self.sender_lost.tolist()
+        for (row, local_row), ok in zip(linked, consistent.tolist(), strict=True):
+            if ok and local_row not in used:
+                used.add(local_row)
+                links[(sender, foreign_ids[row])] = local_ids[local_row]
+                self.pairs.append((row, local_row))
                 continue
             if not ok:
-                self.mapper.links.pop((exchange.sender, exchange.ids[row]), None)
-            if not self.sender_lost[row]:
+                links.pop((sender, foreign_ids[row]), None)
+            if not sender_lost[row]:
                 broken.append(row)
         return broken
 

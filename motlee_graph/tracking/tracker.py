@@ -244,17 +244,20 @@ class KCFTracker:
         sender_lost = exchange.staleness >= self.config.coast_frames
         slot = bank.bias_slot(exchange.sender) if exchange.bias_loadings is not None else None
         pairs = self.mapper.map(exchange, bank, intake.lost_before, frame.reinitialised, self.gate_scale)
+        intake.take_rows(exchange, [foreign_row for foreign_row, _ in pairs])
+        # The flags as lists, read once: the loop runs once per row and neighbour. What it changes (a row
+        # re-acquired, rows adopted) is never read again in it, since a local row appears once in the pairs.
+        lost, reinitialised = intake.lost_before.tolist(), frame.reinitialised.tolist()
+        observed, sender_lost = exchange.observed.tolist(), sender_lost.tolist()
         foreign, local, mixed = [], [], []  # mixed: the rows that take the consensus term
         for foreign_row, local_row in pairs:
-            intake.take(exchange, foreign_row)
-            lost = intake.lost_before
             if local_row is None:
                 local_row, consensus = self._adopt(exchange, foreign_row, intake), False
-            elif lost[local_row] and exchange.observed[foreign_row] and not frame.reinitialised[local_row]:
+            elif lost[local_row] and observed[foreign_row] and not reinitialised[local_row]:
                 self._reacquired_by(exchange, foreign_row, local_row, slot)
                 continue
             else:
-                consensus = not (lost[local_row] or frame.reinitialised[local_row] or sender_lost[foreign_row])
+                consensus = not (lost[local_row] or reinitialised[local_row] or sender_lost[foreign_row])
             foreign.append(foreign_row)
             local.append(local_row)
             mixed.append(consensus)
