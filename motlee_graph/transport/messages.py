@@ -97,14 +97,19 @@ class TrackExchange:
     bias_loadings: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self):
+        try:
+            self._freeze()
+        except ValueError as error:
+            # Named here, only when it fails: formatting the stamp costs more than a valid message's checks.
+            raise ValueError(f"TrackExchange {self.sender}->{self.receiver} at stamp {self.stamp}: {error}") from None
+
+    def _freeze(self) -> None:
+        """Validate the arrays and store read-only copies (ValueError naming the field)."""
         n = len(self.ids)
-        where = f"TrackExchange {self.sender}->{self.receiver} at stamp {self.stamp}"
         if self.bias_loadings is not None:
-            object.__setattr__(
-                self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3), f"{where}: bias_loadings")
-            )
+            object.__setattr__(self, "bias_loadings", frozen_array(self.bias_loadings, (n, 2, 3), "bias_loadings"))
         if self.coupled is not None:
-            coupled = _frozen_rows(self.coupled, n, bool, f"{where}: coupled")
+            coupled = _frozen_rows(self.coupled, n, bool, "coupled")
             object.__setattr__(self, "coupled", None if coupled.all() else coupled)
         object.__setattr__(self, "ids", tuple(self.ids))
         for name, shape in (
@@ -115,9 +120,9 @@ class TrackExchange:
             ("measurements", (n, 2)),
             ("measurement_covariances", (n, 2, 2)),
         ):
-            object.__setattr__(self, name, frozen_array(getattr(self, name), shape, f"{where}: {name}"))
+            object.__setattr__(self, name, frozen_array(getattr(self, name), shape, name))
         for name, dtype in (("observed", bool), ("confirmed", bool), ("hits", np.int64), ("staleness", np.int64)):
-            object.__setattr__(self, name, _frozen_rows(getattr(self, name), n, dtype, f"{where}: {name}"))
+            object.__setattr__(self, name, _frozen_rows(getattr(self, name), n, dtype, name))
 
     def __len__(self) -> int:
         return len(self.ids)
