@@ -197,7 +197,8 @@ class DuplicateMerger:
         if len(bank) <= _ALL_PAIRS:
             # few tracks: every pair, in row order, costs less than building a tree; the exact test below keeps
             # the same pairs (the tree's radius has a margin, so it finds every pair that passes the test)
-            a_rows, b_rows = np.triu_indices(len(bank), 1)
+            order = np.arange(len(bank))
+            a_rows, b_rows = np.nonzero(order[:, None] < order)  # np.triu_indices(n, 1), at a fraction of its cost
         else:
             # a k-d tree finds the pairs within the distance (n log n), the test is the exact one on them
             found = cKDTree(positions).query_pairs(cfg.merge_distance * (1 + 1e-9), output_type="ndarray")

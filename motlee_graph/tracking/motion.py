@@ -49,9 +49,7 @@ class ConstantVelocity:
         q = self.q
         block = np.array([[dt**3 / 3.0, dt**2 / 2.0], [dt**2 / 2.0, dt]]) * q
         out = np.zeros((4, 4))
-        for axis in (0, 1):
-            idx = [axis, axis + 2]
-            out[np.ix_(idx, idx)] = block
+        out[0::2, 0::2] = out[1::2, 1::2] = block  # rows and columns (x, vx), then (y, vy)
         return out
 
     def predict(self, states: np.ndarray, covariances: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -91,9 +89,7 @@ class DecayingVelocity(ConstantVelocity):
         pv = th * (1.0 - e) ** 2
         block = np.array([[pp, pv], [pv, 1.0 - e**2]]) * self.variance
         out = np.zeros((4, 4))
-        for axis in (0, 1):
-            idx = [axis, axis + 2]
-            out[np.ix_(idx, idx)] = block
+        out[0::2, 0::2] = out[1::2, 1::2] = block  # rows and columns (x, vx), then (y, vy)
         return out
 
 

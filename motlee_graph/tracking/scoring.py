@@ -78,9 +78,9 @@ class DetectorStatistics:
         bearings = np.arctan2(body_points[:, 1], body_points[:, 0])
         bins = np.floor((bearings + math.pi) / (2.0 * math.pi) * _BEARING_BINS).astype(int) % _BEARING_BINS
         self._sectors[bins] = True
-        self._range = max(self._range, float(np.max(np.hypot(body_points[:, 0], body_points[:, 1]))))
+        self._range = max(self._range, float(np.hypot(body_points[:, 0], body_points[:, 1]).max()))
         sector = 2.0 * math.pi / _BEARING_BINS
-        self._area = max(0.5 * sector * int(self._sectors.sum()) * self._range**2, _MIN_AREA)
+        self._area = max(0.5 * sector * np.count_nonzero(self._sectors) * self._range**2, _MIN_AREA)
 
     def count(self, trials: int, detected: int, clutter: int) -> None:
         """One frame's counts: ``detected`` of ``trials`` tracks measured again, ``clutter`` detections that
