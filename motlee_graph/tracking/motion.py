@@ -30,6 +30,9 @@ H = np.hstack([np.eye(2), np.zeros((2, 2))])
 """Measurement matrix: detections observe the position, ``z = H x + v``."""
 
 
+_CACHED_STEPS = 8  # the dt's a predictor keeps A and Q for
+
+
 class ConstantVelocity:
     """The predictor: ``predict(x, P, dt)`` for stacks of tracks."""
 
@@ -37,7 +40,9 @@ class ConstantVelocity:
         if not acceleration_noise > 0:
             raise ValueError(f"acceleration_noise must be > 0, got {acceleration_noise}")
         self.q = acceleration_noise**2
-        self._cached: tuple[float, np.ndarray, np.ndarray] | None = None  # frames usually share one dt
+        # (A, Q) per recent dt: frames usually share a few dt's, which differ in their last bits (stamps are
+        # sums of a period), so the matrices are kept for several, not just the last
+        self._cached: dict[float, tuple[np.ndarray, np.ndarray]] = {}
 
     @staticmethod
     def transition(dt: float) -> np.ndarray:
@@ -58,9 +63,12 @@ class ConstantVelocity:
             raise ValueError(f"cannot predict backwards in time (dt = {dt})")
         if dt == 0 or len(states) == 0:
             return states.copy(), covariances.copy()
-        if self._cached is None or self._cached[0] != dt:
-            self._cached = (dt, self.transition(dt), self.process_noise(dt))
-        _, a, q = self._cached
+        cached = self._cached.get(dt)
+        if cached is None:
+            if len(self._cached) >= _CACHED_STEPS:
+                self._cached.clear()
+            cached = self._cached[dt] = (self.transition(dt), self.process_noise(dt))
+        a, q = cached
         predicted = states @ a.T
         cov = a @ covariances @ a.T + q
         return predicted, 0.5 * (cov + cov.swapaxes(1, 2))
@@ -74,7 +82,7 @@ class DecayingVelocity(ConstantVelocity):
         if not (theta > 0 and speed_sigma > 0):
             raise ValueError(f"theta and speed_sigma must be > 0, got {theta} and {speed_sigma}")
         self.theta, self.variance = theta, speed_sigma**2
-        self._cached = None
+        self._cached = {}
 
     def transition(self, dt: float) -> np.ndarray:
         e = np.exp(-dt / self.theta)
