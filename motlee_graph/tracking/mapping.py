@@ -42,7 +42,8 @@ class TrackMapper:
 
     def keep_only(self, local_ids: set[str]) -> None:
         """Forget the links to local tracks that no longer exist."""
-        self.links = {key: local for key, local in self.links.items() if local in local_ids}
+        if not local_ids.issuperset(self.links.values()):  # usually every link holds: no new dict then
+            self.links = {key: local for key, local in self.links.items() if local in local_ids}
 
     def map(
         self,
@@ -116,16 +117,14 @@ class _Pairing:
         # per-row flags as lists: the loop runs once per row and neighbour, where numpy scalars cost most
         coupled = None if coupled is None else coupled.tolist()
         lost, sender_lost, link_of = self.lost.tolist(), self.sender_lost.tolist(), self.mapper.links.get
+        # the local row of each id: its remembered link, else the id itself (shared ids), if either is a track
+        local_rows = [index.get(link_of((exchange.sender, foreign_id), foreign_id)) for foreign_id in exchange.ids]
         linked: list[tuple[int, int]] = []
         to_lost: list[tuple[int, int]] = []
         unknown: list[int] = []
-        for row, foreign_id in enumerate(exchange.ids):
+        for row, local_row in enumerate(local_rows):
             if coupled is not None and not coupled[row]:
                 continue  # the sender's alignment is too uncertain to associate this row
-            local_id = link_of((exchange.sender, foreign_id))
-            if local_id is None and foreign_id in index:
-                local_id = foreign_id
-            local_row = index.get(local_id) if local_id is not None else None
             if local_row is None:
                 if not sender_lost[row]:
                     unknown.append(row)
@@ -140,8 +139,7 @@ class _Pairing:
         if not linked:
             return []
         exchange, bank = self.exchange, self.bank
-        rows = np.array([row for row, _ in linked])
-        local_rows = np.array([local_row for _, local_row in linked])
+        rows, local_rows = np.array(linked).T
         delta = exchange.states[rows, :2] - bank.states[local_rows, :2]
         s_inv = solve_2x2_inverse(exchange.covariances[rows][:, :2, :2] + self.total[local_rows])
         consistent = np.einsum("ni,nij,nj->n", delta, s_inv, delta) <= gate
@@ -150,6 +148,12 @@ class _Pairing:
         # self.pair inlined, and flags as lists: this loop runs once per linked row and neighbour
         sender, foreign_ids, local_ids = exchange.sender, exchange.ids, bank.ids
         links, used, sender_lost = self.mapper.links, self.used, self.sender_lost.tolist()
+        if not used and consistent.all() and len(set(local_rows.tolist())) == len(linked):
+            # every link holds, each to its own track (the usual frame): what the loop below does, at once
+            used.update(local_rows.tolist())
+            links.update(((sender, foreign_ids[row]), local_ids[local_row]) for row, local_row in linked)
+            self.pairs.extend(linked)
+            return broken
         for (row, local_row), ok in zip(linked, consistent.tolist(), strict=True):
             if ok and local_row not in used:
                 used.add(local_row)

@@ -244,7 +244,13 @@ class KCFTracker:
         sender_lost = exchange.staleness >= self.config.coast_frames
         slot = bank.bias_slot(exchange.sender) if exchange.bias_loadings is not None else None
         pairs = self.mapper.map(exchange, bank, intake.lost_before, frame.reinitialised, self.gate_scale)
+        if not pairs:
+            return
         intake.take_rows(exchange, [foreign_row for foreign_row, _ in pairs])
+        plain = self._plain_pairs(exchange, pairs, intake.lost_before, sender_lost)
+        if plain is not None:
+            self._add_pairs(exchange, intake, slot, *plain)
+            return
         # The flags as lists, read once: the loop runs once per row and neighbour. What it changes (a row
         # re-acquired, rows adopted) is never read again in it, since a local row appears once in the pairs.
         lost, reinitialised = intake.lost_before.tolist(), frame.reinitialised.tolist()
@@ -261,9 +267,28 @@ class KCFTracker:
             foreign.append(foreign_row)
             local.append(local_row)
             mixed.append(consensus)
-        if not foreign:
-            return
-        rows, f = frame.add_rows(exchange, np.array(foreign), np.array(local), np.array(mixed), bank.states)
+        if foreign:
+            self._add_pairs(exchange, intake, slot, np.array(foreign), np.array(local), np.array(mixed))
+
+    def _plain_pairs(self, exchange: TrackExchange, pairs, lost: np.ndarray, sender_lost: np.ndarray):
+        """``(foreign, local, mixed)`` rows of ``pairs`` as :meth:`_take`'s loop makes them, at once, when none of
+        them adopts or re-acquires a track (the usual frame); else None."""
+        local = [local_row for _, local_row in pairs]
+        if None in local:
+            return None
+        foreign, local = np.array([foreign_row for foreign_row, _ in pairs]), np.array(local)
+        lost, reinitialised = lost[local], self._frame.reinitialised[local]
+        if (lost & exchange.observed[foreign] & ~reinitialised).any():
+            return None
+        return foreign, local, ~(lost | reinitialised | sender_lost[foreign])
+
+    def _add_pairs(
+        self, exchange: TrackExchange, intake: Intake, slot: int | None, foreign, local, mixed: np.ndarray
+    ) -> None:
+        """Add the KCF sums of ``exchange``'s rows ``foreign`` to the ``local`` rows (the consensus term where
+        ``mixed``) and note what the consider update and the correspondences need of them."""
+        frame = self._frame
+        rows, f = frame.add_rows(exchange, foreign, local, mixed, self.bank.states)
         for local_row, foreign_row in zip(rows.tolist(), f.tolist(), strict=True):
             intake.co_observed.append((local_row, foreign_row, exchange))
             if slot is not None:
