@@ -139,9 +139,9 @@ class _Pairing:
         if not linked:
             return []
         exchange, bank = self.exchange, self.bank
-        rows, local_rows = np.array(linked).T
+        rows, local_rows = (np.array(column) for column in zip(*linked, strict=True))
         delta = exchange.states[rows, :2] - bank.states[local_rows, :2]
-        s_inv = solve_2x2_inverse(exchange.covariances[rows][:, :2, :2] + self.total[local_rows])
+        s_inv = solve_2x2_inverse(exchange.covariances[rows, :2, :2] + self.total[local_rows])
         consistent = np.einsum("ni,nij,nj->n", delta, s_inv, delta) <= gate
         consistent |= self.sender_lost[rows] | reinitialised[local_rows]
         broken: list[int] = []
@@ -195,7 +195,7 @@ class _Pairing:
             rows = np.array(unknown)
             found = assign_gated(
                 exchange.states[rows, :2],
-                exchange.covariances[rows][:, :2, :2],
+                exchange.covariances[rows, :2, :2],
                 bank.states[free, :2],
                 self.total[free],
                 gate,

@@ -75,7 +75,7 @@ def provisional_tracks(
         if not rows:
             continue
         points = exchange.states[rows, :2]
-        point_covariances = exchange.covariances[rows][:, :2, :2]
+        point_covariances = exchange.covariances[rows, :2, :2]
         if len(positions):
             # the local tracks' covariances without this sender's bias term (its rows carry it already)
             local_covariances = bank.total_covariances(shown, exclude=exchange.sender)[:, :2, :2]
