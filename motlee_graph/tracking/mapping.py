@@ -109,7 +109,9 @@ class _Pairing:
 
     def free(self) -> np.ndarray:
         """Live local rows not paired yet."""
-        return np.array([r for r in np.flatnonzero(~self.lost).tolist() if r not in self.used], dtype=int)
+        live = ~self.lost
+        live[list(self.used)] = False
+        return np.flatnonzero(live)
 
     def links(self) -> tuple[list[tuple[int, int]], list[tuple[int, int]], list[int]]:
         """The coupled rows by what their id points to: a live local row, a lost one, or none (not lost)."""
@@ -148,11 +150,19 @@ class _Pairing:
         # self.pair inlined, and flags as lists: this loop runs once per linked row and neighbour
         sender, foreign_ids, local_ids = exchange.sender, exchange.ids, bank.ids
         links, used, sender_lost = self.mapper.links, self.used, self.sender_lost.tolist()
-        if not used and consistent.all() and len(set(local_rows.tolist())) == len(linked):
-            # every link holds, each to its own track (the usual frame): what the loop below does, at once
-            used.update(local_rows.tolist())
-            links.update(((sender, foreign_ids[row]), local_ids[local_row]) for row, local_row in linked)
-            self.pairs.extend(linked)
+        if not used and len(set(local_rows.tolist())) == len(linked):
+            # each link to its own track (the usual frame): what the loop below does, a step at a time (the
+            # links set and those dropped are of different rows, so the dict ends up the same)
+            ok = consistent.tolist()
+            kept = [pair for pair, holds in zip(linked, ok, strict=True) if holds]
+            used.update(local_row for _, local_row in kept)
+            links.update(((sender, foreign_ids[row]), local_ids[local_row]) for row, local_row in kept)
+            self.pairs.extend(kept)
+            for (row, _), holds in zip(linked, ok, strict=True):
+                if not holds:
+                    links.pop((sender, foreign_ids[row]), None)
+                    if not sender_lost[row]:
+                        broken.append(row)
             return broken
         for (row, local_row), ok in zip(linked, consistent.tolist(), strict=True):
             if ok and local_row not in used:
