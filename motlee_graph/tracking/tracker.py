@@ -29,6 +29,7 @@ neighbour's rows that the fusion leaves out may be *shown* for the frame as prov
 from __future__ import annotations
 
 from collections.abc import Collection, Sequence
+from itertools import repeat
 from operator import attrgetter
 
 import gtsam
@@ -289,9 +290,9 @@ class KCFTracker:
         ``mixed``) and note what the consider update and the correspondences need of them."""
         frame = self._frame
         rows, f = frame.add_rows(exchange, foreign, local, mixed, self.bank.states)
-        for local_row, foreign_row in zip(rows.tolist(), f.tolist(), strict=True):
-            intake.co_observed.append((local_row, foreign_row, exchange))
-            if slot is not None:
+        intake.co_observed.extend(zip(rows.tolist(), f.tolist(), repeat(exchange)))
+        if slot is not None:
+            for local_row, foreign_row in zip(rows.tolist(), f.tolist(), strict=True):
                 weighted = exchange.info_matrices[foreign_row] @ exchange.bias_loadings[foreign_row]
                 intake.biased.append((local_row, slot, weighted))
 
