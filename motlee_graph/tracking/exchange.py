@@ -117,7 +117,7 @@ def _coupled_rows(
     if not (coupled and coupling_sigma is not None and alignment_covariance is not None and n):
         return np.full(n, coupled)
     jac = pose_jacobians(rotation(alignment.theta()), states[:, :2])
-    projected = jac @ alignment_covariance @ np.swapaxes(jac, 1, 2)
+    projected = jac @ alignment_covariance @ jac.swapaxes(1, 2)
     return np.linalg.eigvalsh(projected)[:, -1] <= coupling_sigma**2
 
 
@@ -188,6 +188,12 @@ class Intake:
         self.mapped[exchange.sender].add(row)
         if exchange.observed[row]:
             self.fused[exchange.sender].append(row)
+
+    def take_rows(self, exchange: TrackExchange, rows: list[int]) -> None:
+        """:meth:`take` for each of ``rows``, in order."""
+        self.mapped[exchange.sender].update(rows)
+        observed = exchange.observed.tolist()
+        self.fused[exchange.sender].extend(row for row in rows if observed[row])
 
     def adopt(self, local_row: int) -> None:
         self.adopted.append(local_row)

@@ -42,7 +42,8 @@ class TrackMapper:
 
     def keep_only(self, local_ids: set[str]) -> None:
         """Forget the links to local tracks that no longer exist."""
-        self.links = {key: local for key, local in self.links.items() if local in local_ids}
+        if not local_ids.issuperset(self.links.values()):  # usually every link holds: no new dict then
+            self.links = {key: local for key, local in self.links.items() if local in local_ids}
 
     def map(
         self,
@@ -110,25 +111,28 @@ class _Pairing:
 
     def free(self) -> np.ndarray:
         """Live local rows not paired yet."""
-        return np.array([r for r in np.flatnonzero(~self.lost) if r not in self.used], dtype=int)
+        live = ~self.lost
+        live[list(self.used)] = False
+        return np.flatnonzero(live)
 
     def links(self) -> tuple[list[tuple[int, int]], list[tuple[int, int]], list[int]]:
         """The coupled rows by what their id points to: a live local row, a lost one, or none (not lost)."""
-        exchange, coupled = self.exchange, self.exchange.coupled
+        exchange, coupled, index = self.exchange, self.exchange.coupled, self.index
+        # per-row flags as lists: the loop runs once per row and neighbour, where numpy scalars cost most
+        coupled = None if coupled is None else coupled.tolist()
+        lost, sender_lost, link_of = self.lost.tolist(), self.sender_lost.tolist(), self.mapper.links.get
+        # the local row of each id: its remembered link, else the id itself (shared ids), if either is a track
+        local_rows = [index.get(link_of((exchange.sender, foreign_id), foreign_id)) for foreign_id in exchange.ids]
         linked: list[tuple[int, int]] = []
         to_lost: list[tuple[int, int]] = []
         unknown: list[int] = []
-        for row, foreign_id in enumerate(exchange.ids):
+        for row, local_row in enumerate(local_rows):
             if coupled is not None and not coupled[row]:
                 continue  # the sender's alignment is too uncertain to associate this row
-            local_id = self.mapper.links.get((exchange.sender, foreign_id))
-            if local_id is None and foreign_id in self.index:
-                local_id = foreign_id
-            local_row = self.index.get(local_id) if local_id is not None else None
             if local_row is None:
-                if not self.sender_lost[row]:
+                if not sender_lost[row]:
                     unknown.append(row)
-            elif self.lost[local_row]:
+            elif lost[local_row]:
                 to_lost.append((row, local_row))
             else:
                 linked.append((row, local_row))
@@ -139,20 +143,38 @@ class _Pairing:
         if not linked:
             return []
         exchange, bank = self.exchange, self.bank
-        rows = np.array([row for row, _ in linked])
-        local_rows = np.array([local_row for _, local_row in linked])
+        rows, local_rows = (np.array(column) for column in zip(*linked, strict=True))
         delta = exchange.states[rows, :2] - bank.states[local_rows, :2]
-        s_inv = solve_2x2_inverse(exchange.covariances[rows][:, :2, :2] + self.total[local_rows])
+        s_inv = solve_2x2_inverse(exchange.covariances[rows, :2, :2] + self.total[local_rows])
         consistent = np.einsum("ni,nij,nj->n", delta, s_inv, delta) <= gate
         consistent |= self.sender_lost[rows] | reinitialised[local_rows]
         broken: list[int] = []
-        for (row, local_row), ok in zip(linked, consistent, strict=True):
-            if ok and local_row not in self.used:
-                self.pair(row, local_row)
+        # self.pair inlined, and flags as lists: this loop runs once per linked row and neighbour
+        sender, foreign_ids, local_ids = exchange.sender, exchange.ids, bank.ids
+        links, used, sender_lost = self.mapper.links, self.used, self.sender_lost.tolist()
+        if not used and len(set(local_rows.tolist())) == len(linked):
+            # each link to its own track (the usual frame): what the loop below does, a step at a time (the
+            # links set and those dropped are of different rows, so the dict ends up the same)
+            ok = consistent.tolist()
+            kept = [pair for pair, holds in zip(linked, ok, strict=True) if holds]
+            used.update(local_row for _, local_row in kept)
+            links.update(((sender, foreign_ids[row]), local_ids[local_row]) for row, local_row in kept)
+            self.pairs.extend(kept)
+            for (row, _), holds in zip(linked, ok, strict=True):
+                if not holds:
+                    links.pop((sender, foreign_ids[row]), None)
+                    if not sender_lost[row]:
+                        broken.append(row)
+            return broken
+        for (row, local_row), ok in zip(linked, consistent.tolist(), strict=True):
+            if ok and local_row not in used:
+                used.add(local_row)
+                links[(sender, foreign_ids[row])] = local_ids[local_row]
+                self.pairs.append((row, local_row))
                 continue
             if not ok:
-                self.mapper.links.pop((exchange.sender, exchange.ids[row]), None)
-            if not self.sender_lost[row]:
+                links.pop((sender, foreign_ids[row]), None)
+            if not sender_lost[row]:
                 broken.append(row)
         return broken
 
@@ -168,7 +190,7 @@ class _Pairing:
             points = np.einsum("nij,nj->ni", covs, exchange.info_vectors[rows])
             if exchange.bias_loadings is not None:
                 loadings = exchange.bias_loadings[rows]
-                covs = covs + loadings @ np.swapaxes(loadings, 1, 2)
+                covs = covs + loadings @ loadings.swapaxes(1, 2)
             for m, f in assign_gated(points, covs, self.bank.states[free, :2], self.total[free], gate):
                 self.pair(int(rows[m]), int(free[f]))
                 remapped.add(int(rows[m]))
@@ -185,7 +207,7 @@ class _Pairing:
             rows = np.array(unknown)
             found = assign_gated(
                 exchange.states[rows, :2],
-                exchange.covariances[rows][:, :2, :2],
+                exchange.covariances[rows, :2, :2],
                 bank.states[free, :2],
                 self.total[free],
                 gate,
