@@ -10,12 +10,13 @@ fingerprint of an output (:func:`output_digest`) has two parts:
   messages). A changed decision changes it.
 * ``sums``: the other floats' values, per block of ``BLOCK`` messages in file order and per key path (e.g.
   ``tracks.tracks.covariance``), as the sum of their magnitudes; :func:`same_outputs` accepts a difference up to
-  ``RTOL`` times the sum plus ``ATOL`` (stamps, copied from the input, stay in the exact part). Measured on the
-  first 60 s of ``mobile.mcap`` with ``graph``, replayed once as the machine chose and once with another
-  OpenBLAS kernel and numpy without AVX2/FMA (``OPENBLAS_CORETYPE=Prescott``,
-  ``NPY_DISABLE_CPU_FEATURES``): the exact part was equal, the sums differed by at most 6e-9 of their value
-  (the alignment's smoothing iterations), so ``RTOL`` leaves a margin of 150. A changed number shows where it
-  moves its block's sum by more than that: 1e-3 m in one position of a block, or any change of most of them.
+  ``RTOL`` times the sum plus ``ATOL`` (stamps, copied from the input, stay in the exact part). Measured on
+  ``mobile.mcap`` with ``graph``, replayed once as the machine chose and once with another OpenBLAS kernel and
+  numpy without AVX2/FMA (``OPENBLAS_CORETYPE=Prescott``, ``NPY_DISABLE_CPU_FEATURES``): the exact part was
+  equal, the sums differed by at most 6e-9 of their value over the first 60 s and 2e-6 over the whole log (the
+  alignment's marginal covariances), so ``RTOL`` leaves a margin of 50. A change of values shows where it
+  moves the sum of its block and key path by more than ``RTOL`` of it: 1e-4 of every value, or metres in one
+  position among a block's thousands. So this guards decisions and systematic changes, not a last digit.
 
 ``replay_digests.json`` holds them per log and method for the whole log (``digests``) and for its first
 ``PREFIX_SECONDS`` (``prefix_digests``: a replay is causal, so the excerpt's outputs are the prefix of the whole
@@ -47,8 +48,8 @@ FULL = os.environ.get("MOTLEE_FULL_DIGESTS") == "1"
 
 
 BLOCK = 1000
-RTOL = 1e-6
-ATOL = 1e-7
+RTOL = 1e-4
+ATOL = 1e-6
 """A block's sum may differ by ``RTOL`` times its value plus ``ATOL`` (metres, radians, seconds, ...)."""
 EXACT_KEYS = ("stamp",)
 """Floats kept exact, in the skeleton: stamps are copied from the input log, never computed."""
