@@ -331,7 +331,7 @@ def _accumulate(
     tracks: Mapping[int, Tracks],
     object_numbers: dict[str, int],
     match_distance: float,
-) -> tuple[motmetrics.MOTAccumulator, int, int]:
+) -> tuple[motmetrics.MOTAccumulator, int, int, dict[int, str]]:
     """The CLEAR MOT events of ``robot``'s tracks frame by frame, with the number of LOG frames without
     tracks in OUT, of tracks ignored near don't-care objects, and the track id of each of motmetrics'
     hypothesis numbers."""

@@ -183,14 +183,8 @@ class Intake:
         self.co_observed: list[tuple[int, int, TrackExchange]] = []
         self.biased: list[tuple[int, int, np.ndarray]] = []
 
-    def take(self, exchange: TrackExchange, row: int) -> None:
-        """``exchange``'s row ``row`` was paired with a local track (or is adopted)."""
-        self.mapped[exchange.sender].add(row)
-        if exchange.observed[row]:
-            self.fused[exchange.sender].append(row)
-
     def take_rows(self, exchange: TrackExchange, rows: list[int]) -> None:
-        """:meth:`take` for each of ``rows``, in order."""
+        """Note ``exchange``'s ``rows`` as mapped this frame, and those the sender observed as fused, in order."""
         self.mapped[exchange.sender].update(rows)
         observed = exchange.observed.tolist()
         self.fused[exchange.sender].extend(row for row in rows if observed[row])

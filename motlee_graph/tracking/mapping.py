@@ -152,20 +152,6 @@ class _Pairing:
         # self.pair inlined, and flags as lists: this loop runs once per linked row and neighbour
         sender, foreign_ids, local_ids = exchange.sender, exchange.ids, bank.ids
         links, used, sender_lost = self.mapper.links, self.used, self.sender_lost.tolist()
-        if not used and len(set(local_rows.tolist())) == len(linked):
-            # each link to its own track (the usual frame): what the loop below does, a step at a time (the
-            # links set and those dropped are of different rows, so the dict ends up the same)
-            ok = consistent.tolist()
-            kept = [pair for pair, holds in zip(linked, ok, strict=True) if holds]
-            used.update(local_row for _, local_row in kept)
-            links.update(((sender, foreign_ids[row]), local_ids[local_row]) for row, local_row in kept)
-            self.pairs.extend(kept)
-            for (row, _), holds in zip(linked, ok, strict=True):
-                if not holds:
-                    links.pop((sender, foreign_ids[row]), None)
-                    if not sender_lost[row]:
-                        broken.append(row)
-            return broken
         for (row, local_row), ok in zip(linked, consistent.tolist(), strict=True):
             if ok and local_row not in used:
                 used.add(local_row)
