@@ -13,6 +13,8 @@ import numpy as np
 from motlee_graph.config import TrackerConfig
 from motlee_graph.io.messages import Detection
 from motlee_graph.tracking import KCFTracker
+from motlee_graph.tracking.exchange import unambiguous
+from motlee_graph.tracking.gating import nearest_other_distance
 
 IDENTITY = gtsam.Pose2()
 ZERO3 = np.zeros((3, 3))
@@ -389,6 +391,48 @@ def test_co_visible_detections_become_dynamic_correspondences():
         np.testing.assert_allclose(pair.neighbor_covariance, R, atol=1e-15)  # bravo's noise, bravo's frame
     team_frame(team, 4, {"alpha": [[2.4, 1.0]]}, alignments)
     assert team[0].correspondences == []  # bravo did not measure it this frame
+
+
+def _correspondences_under(alignment_sigma: float, margin: float | None, people) -> list[str]:
+    """Alpha and bravo (alignment exact, its stated translation sigma ``alignment_sigma`` [m]) both measure
+    ``people`` for four frames; the track ids of alpha's co-visible correspondences in the last one."""
+    cfg = config(confirm_hits=1, correspondence_margin=margin)
+    covariance = np.diag([alignment_sigma**2, alignment_sigma**2, 1e-8])
+    team = [KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)]
+    for k in range(4):
+        points = [np.asarray(p, dtype=float) + [0.1 * k, 0.0] for p in people]
+        for t in team:
+            t.begin_frame(k * DT, IDENTITY, ZERO3, [det(p) for p in points])
+        alpha, bravo = team
+        to_alpha = bravo.exchange_for("alpha", IDENTITY, covariance, smoothed=True)
+        to_bravo = alpha.exchange_for("bravo", IDENTITY, covariance, smoothed=True)
+        alpha.fuse([to_alpha])
+        bravo.fuse([to_bravo])
+    return sorted(pair.track_id for pair in team[0].correspondences)
+
+
+def test_co_visible_pairs_are_kept_only_where_the_alignment_cannot_confuse_them():
+    """Two people 1 m apart and one 6 m away, all seen by both robots. Under a 0.05 m alignment sigma every
+    pair is a correspondence; under 0.3 m (3 sigma beyond half the 1 m gap) the close two are not, the lone
+    one still is; without a margin all are."""
+    people = [[2.0, 1.0], [2.0, 2.0], [2.0, 8.0]]
+    assert len(_correspondences_under(0.05, 3.0, people)) == 3
+    assert _correspondences_under(0.3, 3.0, people) == ["alpha.2"]  # the lone one (tracks numbered in order)
+    assert len(_correspondences_under(0.3, None, people)) == 3
+
+
+def test_unambiguous_compares_margin_sigmas_with_half_the_nearest_gap():
+    sigma = np.array([0.1, 0.1, 0.2, 1.0])
+    own_gap = np.array([0.62, 0.62, 1.0, np.inf])
+    neighbor_gap = np.array([np.inf, 0.5, 1.3, np.inf])
+    np.testing.assert_array_equal(unambiguous(sigma, own_gap, neighbor_gap, 3.0), [True, False, False, True])
+
+
+def test_nearest_other_distance_is_the_second_neighbour():
+    points = np.array([[0.0, 0.0], [3.0, 0.0], [0.0, 1.0], [10.0, 10.0]])
+    np.testing.assert_allclose(nearest_other_distance(points), [1.0, 3.0, 1.0, np.hypot(7.0, 10.0)])
+    np.testing.assert_allclose(nearest_other_distance(points, points[[1]]), [3.0])
+    assert nearest_other_distance(points[:1]).tolist() == [np.inf]
 
 
 def test_object_reported_by_two_neighbours_under_different_ids_is_adopted_once():

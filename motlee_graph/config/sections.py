@@ -144,10 +144,19 @@ class TrackerConfig:
     is averaged away frame after frame: the track then looks surer of its position than it is, and less sure
     of its velocity. "auto": "bias" for a smoothed estimate (``AlignmentEstimate.smoothed``: the graph
     back end), "white" otherwise (a realignment such as ``arun``, whose error jumps at each realignment)."""
-    coupling_sigma: float | None = 1.0
+    coupling_sigma: float | None = None
     """[m] Couple a neighbour's track into the KCF only while the alignment's uncertainty projected at the
     track is below this (one standard deviation). Applies to smoothed estimates, whose covariance is a
-    marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple."""
+    marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple
+    (a coupled track carries that uncertainty in its covariance; what must not see a loose alignment is the
+    alignment's own correspondences, ``correspondence_margin``)."""
+    correspondence_margin: float | None = 3.0
+    """A track both robots measured gives the frame alignment a co-visible correspondence only when its
+    association is unambiguous under the sender's alignment error: ``margin * sigma <= d / 2``, sigma [m] the
+    largest standard deviation of that error projected at the sender's measurement (its bias loading), d [m]
+    the distance from either robot's measurement to its nearest other measurement in the frame
+    (:func:`~motlee_graph.tracking.exchange.unambiguous`). Applies where the neighbour's error is carried as a
+    bias; None: every co-visible track."""
 
     def __post_init__(self):
         require(self.acceleration_noise > 0, "acceleration_noise", "must be > 0")
@@ -176,6 +185,11 @@ class TrackerConfig:
         require(self.max_position_std > 0, "max_position_std", "must be > 0")
         require(self.pose_uncertainty_horizon > 0, "pose_uncertainty_horizon", "must be > 0")
         require(self.coupling_sigma is None or self.coupling_sigma > 0, "coupling_sigma", "must be > 0 or null")
+        require(
+            self.correspondence_margin is None or self.correspondence_margin > 0,
+            "correspondence_margin",
+            "must be > 0 or null",
+        )
 
 
 @dataclass(frozen=True)

@@ -29,9 +29,18 @@ from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
 from .bank import TrackBank
 from .frame import FrameState
+from .gating import largest_sigma, nearest_other_distance
 from .measurements import bias_loadings, information_form, to_neighbor_frame, transform_tracks
 
-__all__ = ["CoObservations", "Intake", "NeighborSightings", "alignment_policy", "build_exchange", "check_incoming"]
+__all__ = [
+    "CoObservations",
+    "Intake",
+    "NeighborSightings",
+    "alignment_policy",
+    "build_exchange",
+    "check_incoming",
+    "unambiguous",
+]
 
 _STAMP_TOLERANCE = 1e-3  # [s]
 
@@ -214,8 +223,12 @@ class Intake:
             fused=fused,
         )
 
-    def co_observations(self, bank: TrackBank, frame: FrameState) -> CoObservations:
-        """The rows both robots measured, after the KCF update and before track management."""
+    def co_observations(self, bank: TrackBank, frame: FrameState, margin: float | None = None) -> CoObservations:
+        """The rows both robots measured, after the KCF update and before track management; with ``margin``,
+        only those whose association is unambiguous under the sender's alignment error (:func:`unambiguous`)."""
+        co_observed = self.co_observed
+        if margin is not None and co_observed:
+            co_observed = _unambiguous_rows(co_observed, frame, margin)
         rows = tuple(
             (
                 exchange.sender,
@@ -226,7 +239,43 @@ class Intake:
                 exchange.measurement_covariances[foreign_row],
                 bank.states[local_row, :2].copy(),
             )
-            for local_row, foreign_row, exchange in self.co_observed
+            for local_row, foreign_row, exchange in co_observed
             if frame.own_observed[local_row]
         )
         return CoObservations(frame.stamp, rows)
+
+
+def unambiguous(sigma: np.ndarray, own_gap: np.ndarray, neighbor_gap: np.ndarray, margin: float) -> np.ndarray:
+    """(n,) whether co-visible pairs are unambiguous: ``margin * sigma <= min(own_gap, neighbor_gap) / 2``.
+
+    ``sigma`` [m] is the largest standard deviation of the sender's alignment error projected at its measurement;
+    the gaps [m] the distances from each robot's measurement to its nearest other one in the frame. Under an
+    alignment error below ``margin`` sigmas, the neighbour's measurement stays nearer its own object than any
+    other object either robot measured, so the association that paired them is the only one the alignment
+    allows; a pair made under a looser alignment may be wrong, and fed back into the alignment would pull it
+    along. A lone object passes at any sigma.
+    """
+    return margin * sigma <= 0.5 * np.minimum(own_gap, neighbor_gap)
+
+
+def _unambiguous_rows(co_observed: list, frame: FrameState, margin: float) -> list:
+    """The ``(local row, foreign row, exchange)`` entries that :func:`unambiguous` keeps. Exchanges without bias
+    loadings (the neighbour's error carried as white noise) pass whole."""
+    by_exchange: dict[int, list[int]] = {}
+    for index, (_, _, exchange) in enumerate(co_observed):
+        by_exchange.setdefault(id(exchange), []).append(index)
+    keep = np.ones(len(co_observed), dtype=bool)
+    for indices in by_exchange.values():
+        exchange = co_observed[indices[0]][2]
+        if exchange.bias_loadings is None:
+            continue
+        local = np.array([co_observed[i][0] for i in indices])
+        foreign = np.array([co_observed[i][1] for i in indices])
+        measured = np.flatnonzero(exchange.observed)
+        neighbor_gap = np.full(len(exchange.observed), np.inf)
+        neighbor_gap[measured] = nearest_other_distance(exchange.measurements[measured])
+        loadings = exchange.bias_loadings[foreign]
+        sigma = largest_sigma(loadings @ loadings.swapaxes(1, 2))
+        own_gap = nearest_other_distance(frame.detections.points, frame.own_points[local])
+        keep[indices] = unambiguous(sigma, own_gap, neighbor_gap[foreign], margin)
+    return [entry for entry, kept in zip(co_observed, keep.tolist(), strict=True) if kept]

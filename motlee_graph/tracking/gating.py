@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["candidate_pairs", "largest_sigma"]
+__all__ = ["candidate_pairs", "largest_sigma", "nearest_other_distance"]
 
 
 def largest_sigma(covariances: np.ndarray) -> np.ndarray:
@@ -23,6 +23,17 @@ def largest_sigma(covariances: np.ndarray) -> np.ndarray:
     half_trace = 0.5 * (a + d)
     radius = np.sqrt(np.maximum(0.25 * (a - d) ** 2 + b * b, 0.0))
     return np.sqrt(np.maximum(half_trace + radius, 0.0))
+
+
+def nearest_other_distance(points: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
+    """(m,) the distance [m] from each of (m, 2) ``members`` of the (n, 2) ``points`` (default: all of them) to
+    the nearest other point (inf when there is none): the second-nearest neighbour in a k-d tree, since the
+    nearest is the member itself. n log n."""
+    queries = points if members is None else members
+    if len(points) < 2:
+        return np.full(len(queries), np.inf)
+    distances, _ = cKDTree(points).query(queries, k=2)
+    return distances[:, 1]
 
 
 def _buckets(sigma: np.ndarray) -> dict[int, np.ndarray]:

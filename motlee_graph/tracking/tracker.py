@@ -231,7 +231,7 @@ class KCFTracker:
         self._received = intake.sightings()
         self.scorer.update(bank, frame, ~bank.confirmed & ~self.lost() & ~frame.reinitialised)
         self._update(intake)
-        self._co_observed = intake.co_observations(bank, self._frame)
+        self._co_observed = intake.co_observations(bank, self._frame, self.config.correspondence_margin)
         self._manage()
         shown = self.reported()
         gate = self._gate(self.config.track_gate_probability)

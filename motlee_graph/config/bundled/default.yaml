@@ -30,7 +30,8 @@ tracker:
   max_position_std: 3.0
   report_max_coast_std: 0.2
   alignment_error: auto
-  coupling_sigma: 1.0
+  coupling_sigma: null
+  correspondence_margin: 3.0
 mapping:
   gate_probability: 0.99
   max_association_distance: 1.0
