@@ -226,7 +226,7 @@ class Intake:
     def co_observations(self, bank: TrackBank, frame: FrameState, margin: float | None = None) -> CoObservations:
         """The rows both robots measured, after the KCF update and before track management; with ``margin``,
         only those whose association is unambiguous under the sender's alignment error (:func:`unambiguous`)."""
-        co_observed = self.co_observed
+        co_observed = [entry for entry in self.co_observed if frame.own_observed[entry[0]]]
         if margin is not None and co_observed:
             co_observed = _unambiguous_rows(co_observed, frame, margin)
         rows = tuple(
@@ -240,7 +240,6 @@ class Intake:
                 bank.states[local_row, :2].copy(),
             )
             for local_row, foreign_row, exchange in co_observed
-            if frame.own_observed[local_row]
         )
         return CoObservations(frame.stamp, rows)
 
@@ -259,8 +258,8 @@ def unambiguous(sigma: np.ndarray, own_gap: np.ndarray, neighbor_gap: np.ndarray
 
 
 def _unambiguous_rows(co_observed: list, frame: FrameState, margin: float) -> list:
-    """The ``(local row, foreign row, exchange)`` entries that :func:`unambiguous` keeps. Exchanges without bias
-    loadings (the neighbour's error carried as white noise) pass whole."""
+    """The ``(local row, foreign row, exchange)`` entries (rows this robot measured) that :func:`unambiguous`
+    keeps. Exchanges without bias loadings (the neighbour's error carried as white noise) pass whole."""
     by_exchange: dict[int, list[int]] = {}
     for index, (_, _, exchange) in enumerate(co_observed):
         by_exchange.setdefault(id(exchange), []).append(index)
@@ -271,7 +270,7 @@ def _unambiguous_rows(co_observed: list, frame: FrameState, margin: float) -> li
             continue
         local = np.array([co_observed[i][0] for i in indices])
         foreign = np.array([co_observed[i][1] for i in indices])
-        measured = np.flatnonzero(exchange.observed)
+        measured = np.flatnonzero(exchange.observed & np.isfinite(exchange.measurements).all(axis=1))
         neighbor_gap = np.full(len(exchange.observed), np.inf)
         neighbor_gap[measured] = nearest_other_distance(exchange.measurements[measured])
         loadings = exchange.bias_loadings[foreign]
