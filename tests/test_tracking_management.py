@@ -400,7 +400,7 @@ def _correspondences_under(alignment_sigma: float, margin: float | None, people)
     covariance = np.diag([alignment_sigma**2, alignment_sigma**2, 1e-8])
     team = [KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)]
     for k in range(4):
-        points = [np.asarray(p, dtype=float) + [0.1 * k, 0.0] for p in people]
+        points = [np.asarray(p, dtype=float) + np.array([0.1 * k, 0.0]) for p in people]
         for t in team:
             t.begin_frame(k * DT, IDENTITY, ZERO3, [det(p) for p in points])
         alpha, bravo = team

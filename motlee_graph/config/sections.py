@@ -144,12 +144,13 @@ class TrackerConfig:
     is averaged away frame after frame: the track then looks surer of its position than it is, and less sure
     of its velocity. "auto": "bias" for a smoothed estimate (``AlignmentEstimate.smoothed``: the graph
     back end), "white" otherwise (a realignment such as ``arun``, whose error jumps at each realignment)."""
-    coupling_sigma: float | None = None
+    coupling_sigma: float | None = 1.0
     """[m] Couple a neighbour's track into the KCF only while the alignment's uncertainty projected at the
     track is below this (one standard deviation). Applies to smoothed estimates, whose covariance is a
-    marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple
-    (a coupled track carries that uncertainty in its covariance; what must not see a loose alignment is the
-    alignment's own correspondences, ``correspondence_margin``)."""
+    marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple.
+    Where the covariance is consistent (the simulated families) coupling more gains (``drift`` 0.823 -> 0.875
+    with None); where it is overconfident (MRCLAM, NEES 40-100) coupled tracks through a wrong alignment are
+    false positives (0.117 -> 0.046): docs/benchmark.md."""
     correspondence_margin: float | None = 3.0
     """A track both robots measured gives the frame alignment a co-visible correspondence only when its
     association is unambiguous under the sender's alignment error: ``margin * sigma <= d / 2``, sigma [m] the

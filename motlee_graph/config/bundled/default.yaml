@@ -30,7 +30,7 @@ tracker:
   max_position_std: 3.0
   report_max_coast_std: 0.2
   alignment_error: auto
-  coupling_sigma: null
+  coupling_sigma: 1.0
   correspondence_margin: 3.0
 mapping:
   gate_probability: 0.99
