@@ -263,18 +263,19 @@ def _unambiguous_rows(co_observed: list, frame: FrameState, margin: float) -> li
     by_exchange: dict[int, list[int]] = {}
     for index, (_, _, exchange) in enumerate(co_observed):
         by_exchange.setdefault(id(exchange), []).append(index)
+    # this robot's side, once for all senders: each local row's measurement against its other detections
+    local_rows = np.array([local_row for local_row, _, _ in co_observed])
+    own_gap = nearest_other_distance(frame.detections.points, frame.own_points[local_rows])
     keep = np.ones(len(co_observed), dtype=bool)
     for indices in by_exchange.values():
         exchange = co_observed[indices[0]][2]
         if exchange.bias_loadings is None:
             continue
-        local = np.array([co_observed[i][0] for i in indices])
         foreign = np.array([co_observed[i][1] for i in indices])
         measured = np.flatnonzero(exchange.observed & np.isfinite(exchange.measurements).all(axis=1))
         neighbor_gap = np.full(len(exchange.observed), np.inf)
         neighbor_gap[measured] = nearest_other_distance(exchange.measurements[measured])
         loadings = exchange.bias_loadings[foreign]
         sigma = largest_sigma(loadings @ loadings.swapaxes(1, 2))
-        own_gap = nearest_other_distance(frame.detections.points, frame.own_points[local])
-        keep[indices] = unambiguous(sigma, own_gap, neighbor_gap[foreign], margin)
+        keep[indices] = unambiguous(sigma, own_gap[indices], neighbor_gap[foreign], margin)
     return [entry for entry, kept in zip(co_observed, keep.tolist(), strict=True) if kept]
