@@ -149,7 +149,7 @@ class TrackerConfig:
     track is below this (one standard deviation). Applies to smoothed estimates, whose covariance is a
     marginal; a realignment's covariance is a heuristic that says nothing to gate on. None: always couple.
     Where the covariance is consistent (the simulated families) coupling more gains (``drift`` 0.823 -> 0.875
-    with None); where it is overconfident (MRCLAM, NEES 40-100) coupled tracks through a wrong alignment are
+    with None); where it is overconfident (MRCLAM, NEES 34-99 per window) coupled tracks through a wrong alignment are
     false positives (0.117 -> 0.046): docs/benchmark.md."""
     correspondence_margin: float | None = 3.0
     """A track both robots measured gives the frame alignment a co-visible correspondence only when its
