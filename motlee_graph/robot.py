@@ -29,6 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .alignment.base import Aligner
+from .alignment.correspondences import team_positions
 from .alignment.team import TeamAlignment
 from .config import Config
 from .io.messages import Detections, FrameAlignment, Odometry, Pose, Scenario, Tracks
@@ -36,7 +37,7 @@ from .mapping import LandmarkMap
 from .tracking import KCFTracker
 from .transport.messages import Hello, MapShare, TrackExchange
 from .transport.validation import message_problem
-from .types import AlignerInput, Sightings
+from .types import AlignerInput, Sightings, TeamPositions
 
 __all__ = ["FrameOutput", "MessageRejected", "Robot"]
 
@@ -101,6 +102,7 @@ class Robot:
         self._share_now = False
         self._last_output: dict[str, float] = {}
         self._provisional_from: set[str] = set()
+        self._estimates: dict = {}
         self.team = TeamAlignment(name, config.alignment.graph.team)
         """The neighbours' shared alignment estimates, fused into this robot's own (:mod:`.alignment.team`)."""
 
@@ -128,6 +130,7 @@ class Robot:
         pose = odometry.pose.to_gtsam()
         direct = {n: aligner.estimate(stamp) for n, aligner in self.aligners.items()}
         estimates = self._team_estimates(stamp, direct, restart=True)
+        self._estimates = estimates
         self.tracker.gate_scale = max([1.0, *(e.gate_scale for e in estimates.values())])
         self._provisional_from = {n for n, e in estimates.items() if e.provisional}
         self.tracker.begin_frame(stamp, pose, odometry.covariance, items)
@@ -251,8 +254,12 @@ class Robot:
             by_neighbor[correspondence.neighbor].append(correspondence)
         maps, self._maps = self._maps, {}
         own = Sightings(self.tracker.detections, self.tracker.detection_noise, self._odometry.pose)
+        team = None
+        if any(aligner.uses_team for aligner in self.aligners.values()):
+            team = team_positions(self._estimates, self.tracker.received.odometry)
         for neighbor, aligner in self.aligners.items():
-            aligner.update(self._aligner_input(stamp, neighbor, own, by_neighbor[neighbor], maps.get(neighbor)))
+            others = team.without(neighbor) if team is not None and aligner.uses_team else None
+            aligner.update(self._aligner_input(stamp, neighbor, own, by_neighbor[neighbor], maps.get(neighbor), others))
         alignments = []
         written = []
         for neighbor, aligner in self.aligners.items():
@@ -275,7 +282,13 @@ class Robot:
         return FrameOutput(tracks, tuple(alignments), tuple(m.sender for m in inbox))
 
     def _aligner_input(
-        self, stamp: float, neighbor: str, own: Sightings, correspondences: list, share: MapShare | None
+        self,
+        stamp: float,
+        neighbor: str,
+        own: Sightings,
+        correspondences: list,
+        share: MapShare | None,
+        team: TeamPositions | None = None,
     ) -> AlignerInput:
         """What the aligner of ``neighbor`` learns from this frame (see :class:`AlignerInput`)."""
         received = self.tracker.received
@@ -291,4 +304,5 @@ class Robot:
             neighbor_fused=received.fused.get(neighbor) if shared is not None else None,
             own_map=self._own_map_snapshot if share is not None else None,
             neighbor_map=share,
+            team=team,
         )

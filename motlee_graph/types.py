@@ -16,7 +16,7 @@ import numpy as np
 from .io.messages import Odometry, Pose, frozen_array
 from .transport.messages import LandmarkEntry, MapShare
 
-__all__ = ["AlignerInput", "AlignmentEstimate", "DynamicCorrespondence", "Sightings"]
+__all__ = ["AlignerInput", "AlignmentEstimate", "DynamicCorrespondence", "Sightings", "TeamPositions"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,26 @@ class Sightings:
 
 
 @dataclass(frozen=True)
+class TeamPositions:
+    """Where robot i places the team's other robots at one frame, in i's local frame: ``names`` (n,), their
+    ``points`` (n, 2) [m] (each robot's odometry position mapped by i's estimate of T_i^k: ``inv(T_i^k) p_k``)
+    and ``covariances`` (n, 2, 2) [m^2] (Sigma_i^k projected: ``J Sigma_i^k J^T``). Robots without an
+    odometry pose this frame, or without an estimate, are not in it."""
+
+    names: tuple[str, ...] = ()
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)), repr=False)
+    covariances: np.ndarray = field(default_factory=lambda: np.zeros((0, 2, 2)), repr=False)
+
+    def without(self, name: str) -> TeamPositions:
+        """The same positions without robot ``name``'s."""
+        if name not in self.names:
+            return self
+        keep = np.array([other != name for other in self.names])
+        names = tuple(other for other in self.names if other != name)
+        return TeamPositions(names, self.points[keep], self.covariances[keep])
+
+
+@dataclass(frozen=True)
 class AlignerInput:
     """Everything the aligner of pair (i, j) gets at one frame, after the KCF exchange.
 
@@ -76,7 +96,9 @@ class AlignerInput:
     * ``neighbor``: the detections j shared this frame (None when no exchange from j arrived), and
       ``neighbor_fused`` (bool, (m,)) which of them i's tracker fused into one of its tracks;
     * ``own_map`` and ``neighbor_map``: i's landmark map at j's map-share stamp and j's map share, when one
-      arrived this frame (both None otherwise).
+      arrived this frame (both None otherwise);
+    * ``team``: where i places the team's robots other than i and j (:class:`TeamPositions`), the other
+      candidates for a detection of j where the robots track each other (None when not known).
     """
 
     stamp: float
@@ -87,6 +109,7 @@ class AlignerInput:
     neighbor_fused: np.ndarray | None = field(default=None, repr=False)
     own_map: tuple[LandmarkEntry, ...] | None = None
     neighbor_map: MapShare | None = None
+    team: TeamPositions | None = None
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,9 @@ __all__ = ["Aligner", "AlignmentEstimate"]
 class Aligner(ABC):
     """Estimates T_i^j for one ordered pair (robot, neighbor)."""
 
+    uses_team = False
+    """Whether :meth:`update` reads :attr:`~motlee_graph.types.AlignerInput.team` (else it is left None)."""
+
     def __init__(self, robot: str, neighbor: str):
         self.robot = robot
         self.neighbor = neighbor

@@ -17,7 +17,11 @@ estimate X (rotation R) and its covariance Sigma(t), and hands :class:`~.smoothe
   ``(X a - b)^T (R S_a R^T + J_a Sigma(t) J_a^T + S_b)^-1 (X a - b) <= gate``.
 * :class:`SightingPairs`: where the robots track each other, i's detection of j pairs with j's odometry
   position, and j's detection of i with i's (each exact, covariance zero, in its own local frame: T_i^j is
-  defined against them), when it is the only detection inside the gate.
+  defined against them), when it is the only detection inside the gate and, among the team's robots that i
+  can place (:func:`team_positions`), the one sighted with posterior probability ``sighting_confidence``:
+  ``L_j / (L_j + sum_k L_k) >= sighting_confidence``, ``L`` the Gaussian likelihood of the detection at each
+  robot's predicted position (its uncertainty included). Another robot near where j should be makes the
+  sighting ambiguous; one whose place i does not know spreads its likelihood thin and hardly counts.
 """
 
 from __future__ import annotations
@@ -35,7 +39,7 @@ from ..geometry import pose_jacobians, rotation, transform_points
 from ..io.messages import Pose
 from ..tracking.association import mahalanobis_squared, solve_2x2_inverse
 from ..transport.messages import LandmarkEntry
-from ..types import DynamicCorrespondence
+from ..types import AlignmentEstimate, DynamicCorrespondence, TeamPositions
 from .registration import icp_mutual_correspondences, mutual_pairs
 from .smoother import AlignmentSmoother, PointPairs
 
@@ -45,6 +49,7 @@ __all__ = [
     "RegisteredPairs",
     "SightingPairs",
     "TrackerPairs",
+    "team_positions",
     "untaken_detections",
 ]
 
@@ -275,42 +280,117 @@ class RegisteredPairs:
 # ---------------------------------------------------------------------------------------------- sightings
 
 
+def team_positions(estimates: dict[str, AlignmentEstimate], poses: dict[str, Pose]) -> TeamPositions:
+    """Where robot i places each robot k of ``estimates`` (i's estimates of T_i^k) that has an odometry pose in
+    ``poses`` (k's own, in k's local frame): ``q = inv(T_i^k) p_k`` in i's frame, with covariance
+    ``[I | q_perp] Sigma_i^k [I | q_perp]^T`` (a right perturbation of T_i^k moves ``inv(T_i^k) p`` by
+    ``-(xi_t + xi_theta q_perp)``); the reported covariance, which covers an untrusted estimate's doubt."""
+    names = [name for name in estimates if name in poses]
+    if not names:
+        return TeamPositions()
+    points = np.array([estimates[n].transform.transformTo(np.array([poses[n].x, poses[n].y])) for n in names])
+    sigmas = np.array([_or_zero(estimates[n].covariance) for n in names])
+    jac = pose_jacobians(np.eye(2), points)
+    return TeamPositions(tuple(names), points, jac @ sigmas @ jac.swapaxes(1, 2))
+
+
+def _or_zero(covariance: np.ndarray | None) -> np.ndarray:
+    return np.zeros((3, 3)) if covariance is None else covariance
+
+
+def _gaussian_density(residuals: np.ndarray, covariances: np.ndarray) -> np.ndarray:
+    """(n,) N(r; 0, S) of (n, 2) residuals under (n, 2, 2) covariances."""
+    d2 = np.einsum("ni,nij,nj->n", residuals, solve_2x2_inverse(covariances), residuals)
+    return np.exp(-0.5 * d2) / (2 * math.pi * np.sqrt(np.maximum(np.linalg.det(covariances), 1e-300)))
+
+
+def sighted_with_confidence(
+    point: np.ndarray, noise: np.ndarray, target: np.ndarray, target_cov: np.ndarray, others: TeamPositions
+) -> float:
+    """Posterior probability that a detection at ``point`` (noise ``noise``) is of the robot predicted at
+    ``target`` (``target_cov``) and not of one of ``others`` (same frame), under equal priors."""
+    if not len(others.names):
+        return 1.0
+    mine = _gaussian_density((point - target)[None], (noise + target_cov)[None])[0]
+    theirs = _gaussian_density(point - others.points, noise + others.covariances).sum()
+    total = mine + theirs
+    return 1.0 if total <= 0.0 else float(mine / total)
+
+
 class SightingPairs:
     """Where the robots track each other: each robot's detection of the other with the other's own position."""
 
-    def __init__(self, smoother: AlignmentSmoother):
+    def __init__(self, smoother: AlignmentSmoother, confidence: float | None = None):
         self._smoother = smoother
+        self.confidence = confidence
+        """``sighting_confidence``: the posterior a sighting needs against the team's other robots (None: any)."""
         self._rows: list[tuple] = []
 
-    def observe(self, stamp: float, own, own_noise, neighbor, neighbor_noise, own_pose: Pose, neighbor_pose: Pose):
+    def observe(
+        self,
+        stamp: float,
+        own,
+        own_noise,
+        neighbor,
+        neighbor_noise,
+        own_pose: Pose,
+        neighbor_pose: Pose,
+        team: TeamPositions | None = None,
+    ):
         """One frame's detections of i (own, in i's frame) and j (neighbor, in j's) with their noise, and both
         robots' odometry poses: keep the detection nearest to where the estimate puts the other robot, if it
-        is the only one inside the gate."""
+        is the only one inside the gate and no other robot of ``team`` (i's frame, i and j not in it) may
+        have been sighted instead (:func:`sighted_with_confidence`)."""
         smoother = self._smoother
         if not smoother.started:
             return
         gate = smoother.gate
-        rot = rotation(smoother.transform.theta())
+        transform = smoother.transform
+        rot = rotation(transform.theta())
         covariance = smoother.covariance_at(stamp)
         zero = np.zeros((2, 2))
         me = np.array([own_pose.x, own_pose.y])
         them = np.array([neighbor_pose.x, neighbor_pose.y])
+        check = team is not None and len(team.names) and self.confidence is not None
         if len(own) and own_noise is not None:
             jac = pose_jacobians(rot, own)
             s_own = rot @ own_noise @ rot.T + jac @ covariance @ np.swapaxes(jac, 1, 2)
-            d2 = mahalanobis_squared(transform_points(smoother.transform, own), s_own, them[None], zero[None])[:, 0]
+            d2 = mahalanobis_squared(transform_points(transform, own), s_own, them[None], zero[None])[:, 0]
             if _unambiguous(d2, gate):
                 best = int(np.argmin(d2))
-                self._rows.append((stamp, own[best], own_noise[best], them, zero))
+                if not check or self._confident(own[best], own_noise[best], _placed(transform, them, covariance), team):
+                    self._rows.append((stamp, own[best], own_noise[best], them, zero))
         if len(neighbor) and neighbor_noise is not None:
             jac = pose_jacobians(rot, me[None])[0]
-            me_in_j = smoother.transform.transformFrom(me)[None]
+            me_in_j = transform.transformFrom(me)[None]
             d2 = mahalanobis_squared(neighbor, neighbor_noise, me_in_j, (jac @ covariance @ jac.T)[None])[:, 0]
             if _unambiguous(d2, gate):
                 best = int(np.argmin(d2))
-                self._rows.append((stamp, me, zero, neighbor[best], neighbor_noise[best]))
+                placed = (me_in_j[0], jac @ covariance @ jac.T)
+                if not check or self._confident(
+                    neighbor[best], neighbor_noise[best], placed, _in_neighbor_frame(team, transform, covariance)
+                ):
+                    self._rows.append((stamp, me, zero, neighbor[best], neighbor_noise[best]))
+
+    def _confident(self, point, noise, placed: tuple[np.ndarray, np.ndarray], others: TeamPositions) -> bool:
+        return sighted_with_confidence(point, noise, *placed, others) >= self.confidence
 
     def take(self) -> PointPairs:
         """The pairs kept since the last call."""
         taken, self._rows = self._rows, []
         return _stacked(taken)
+
+
+def _placed(transform: gtsam.Pose2, point: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """j's position ``point`` (j's frame) placed in i's, ``inv(X) p``, with X's covariance projected there."""
+    placed = transform.transformTo(point)
+    jac = pose_jacobians(np.eye(2), placed[None])[0]
+    return placed, jac @ covariance @ jac.T
+
+
+def _in_neighbor_frame(team: TeamPositions, transform: gtsam.Pose2, covariance: np.ndarray) -> TeamPositions:
+    """``team`` (i's frame) mapped into j's by X = T_i^j: ``X q`` with covariance ``R C R^T + J Sigma J^T``."""
+    rot = rotation(transform.theta())
+    jac = pose_jacobians(rot, team.points)
+    covs = rot @ team.covariances @ rot.T + jac @ covariance @ jac.swapaxes(1, 2)
+    return TeamPositions(team.names, transform_points(transform, team.points), covs)

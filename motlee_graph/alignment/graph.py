@@ -94,13 +94,18 @@ class GraphAligner(Aligner):
         self.landmarks = LandmarkPairs(sources, self.smoother)
         self.tracked = TrackerPairs(sources)
         self.registered = RegisteredPairs(self.smoother)
-        self.sightings = SightingPairs(self.smoother)
+        self.sightings = SightingPairs(self.smoother, sources.sighting_confidence)
         known = initial is not None
         self.trust = AlignmentTrust(
             cfg.trust, self.smoother, self.landmarks, self.stats, prior_known=known, evidence=prior_evidence
         )
         use = sources.use_sightings
         self.use_sightings = use == "on" or (use == "auto" and object_class == "robot")
+
+    @property
+    def uses_team(self) -> bool:
+        """Whether :meth:`update` wants :attr:`AlignerInput.team` (the robots track each other)."""
+        return self.use_sightings
 
     @property
     def transform(self) -> gtsam.Pose2:
@@ -191,7 +196,7 @@ class GraphAligner(Aligner):
                 )
             if self.use_sightings and own.pose is not None and neighbor.pose is not None:
                 self.sightings.observe(
-                    stamp, own.points, own.noise, neighbor.points, neighbor.noise, own.pose, neighbor.pose
+                    stamp, own.points, own.noise, neighbor.points, neighbor.noise, own.pose, neighbor.pose, frame.team
                 )
             if not len(own.points) or not len(neighbor.points):
                 return

@@ -43,7 +43,12 @@ class TrackerConfig:
     """The Kalman-Consensus filter tracker (paper Sec. III)."""
 
     acceleration_noise: float = 1.0
-    """sigma_a [m/s^2] of the constant-velocity model's white-noise acceleration (Q = sigma_a^2 * ...)."""
+    """sigma_a [m/s^2] of the constant-velocity model's white-noise acceleration (Q = sigma_a^2 * ...); with
+    ``process_noise_memory_frames``, the start of the online estimate."""
+    process_noise_memory_frames: float | None = 300.0
+    """Estimate the process-noise level online, ``Q = s * Q(sigma_a)`` with s from this robot's innovations
+    on its confirmed tracks by recursive maximum likelihood over about this many frames, within
+    [0.01, 10] (:mod:`motlee_graph.tracking.adaptation`). null: s = 1."""
     initial_speed_sigma: float = 1.0
     """Standard deviation [m/s] of each velocity component of a new track."""
     gate_probability: float = 0.999
@@ -161,6 +166,8 @@ class TrackerConfig:
 
     def __post_init__(self):
         require(self.acceleration_noise > 0, "acceleration_noise", "must be > 0")
+        if self.process_noise_memory_frames is not None:
+            require(self.process_noise_memory_frames >= 1, "process_noise_memory_frames", "must be >= 1 or null")
         require(self.initial_speed_sigma > 0, "initial_speed_sigma", "must be > 0")
         for key in ("gate_probability", "track_gate_probability", "merge_gate_probability"):
             _probability(getattr(self, key), key)
@@ -336,6 +343,10 @@ class CorrespondenceConfig:
     use_sightings: Literal["auto", "on", "off"] = "auto"
     """Where robots track each other, pair a detection of the neighbour with its own odometry position
     ("auto": when the scenario's tracked class is ``robot``, as in the UTIAS MRCLAM logs)."""
+    sighting_confidence: float | None = 0.99
+    """A sighting pairs with the neighbour only if, among the team's robots this robot can place, the
+    detection is the neighbour's with at least this posterior probability (Gaussian likelihoods at the
+    predicted positions, equal priors); null: no such test."""
     max_landmark_gap: float = 5.0
     """Pair a landmark observation with a neighbour's observation of the same landmark at most this far
     apart in time [s]; the drift in the gap is added to the factor's noise."""
@@ -352,6 +363,8 @@ class CorrespondenceConfig:
     """Variance [m^2] added to each landmark observation (unmodelled cone-centre error)."""
 
     def __post_init__(self):
+        if self.sighting_confidence is not None:
+            require(0 < self.sighting_confidence < 1, "sighting_confidence", "must be in (0, 1) or null")
         require(self.max_landmark_gap >= 0, "max_landmark_gap", "must be >= 0")
         require(self.icp_max_distance > 0, "icp_max_distance", "must be > 0")
         require(

@@ -40,6 +40,8 @@ class ConstantVelocity:
         if not acceleration_noise > 0:
             raise ValueError(f"acceleration_noise must be > 0, got {acceleration_noise}")
         self.q = acceleration_noise**2
+        self.scale = 1.0
+        """Multiplies Q (the online estimate of :mod:`.adaptation`; 1: sigma_a as given)."""
         # (A, Q) per recent dt: frames usually share a few dt's, which differ in their last bits (stamps are
         # sums of a period), so the matrices are kept for several, not just the last
         self._cached: dict[float, tuple[np.ndarray, np.ndarray]] = {}
@@ -70,7 +72,7 @@ class ConstantVelocity:
             cached = self._cached[dt] = (self.transition(dt), self.process_noise(dt))
         a, q = cached
         predicted = states @ a.T
-        cov = a @ covariances @ a.T + q
+        cov = a @ covariances @ a.T + (q if self.scale == 1.0 else q * self.scale)
         return predicted, 0.5 * (cov + cov.swapaxes(1, 2))
 
 
@@ -82,6 +84,7 @@ class DecayingVelocity(ConstantVelocity):
         if not (theta > 0 and speed_sigma > 0):
             raise ValueError(f"theta and speed_sigma must be > 0, got {theta} and {speed_sigma}")
         self.theta, self.variance = theta, speed_sigma**2
+        self.scale = 1.0
         self._cached = {}
 
     def transition(self, dt: float) -> np.ndarray:

@@ -39,6 +39,7 @@ from ..config import TrackerConfig
 from ..io.messages import Detection, Pose, Track
 from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
+from .adaptation import ProcessNoiseScale
 from .association import assign_gated, chi2_gate
 from .bank import TrackBank, position_variance
 from .exchange import CoObservations, Intake, NeighborSightings, alignment_policy, build_exchange, check_incoming
@@ -55,6 +56,8 @@ from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
 
 __all__ = ["DynamicCorrespondence", "KCFTracker"]
+
+_PROCESS_NOISE_SCALE_BOUNDS = (0.01, 10.0)  # s in Q = s Q(sigma_a): sigma_a within x0.1 and x3.2 of the config's
 
 
 class KCFTracker:
@@ -79,6 +82,8 @@ class KCFTracker:
         self.config = cfg = config or TrackerConfig()
         self.object_class = object_class
         self.predictor = predictor or ConstantVelocity(cfg.acceleration_noise)
+        memory = cfg.process_noise_memory_frames
+        self.process_noise = None if memory is None else ProcessNoiseScale(memory, *_PROCESS_NOISE_SCALE_BOUNDS)
         theta = cfg.lost_velocity_time
         self.lost_predictor = None if theta is None else DecayingVelocity(theta, cfg.lost_speed_sigma)
         self.scorer = TrackScorer(cfg)
@@ -169,6 +174,19 @@ class KCFTracker:
             frame.record_own(track, detection)
             if stage == 2:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
+        if self.process_noise is not None:
+            self._adapt_process_noise(lost)
+
+    def _adapt_process_noise(self, lost: np.ndarray) -> None:
+        """Take this frame's innovations on confirmed, live tracks into the process-noise scale, for the next
+        prediction (:mod:`.adaptation`); S as in the association, the track's whole covariance."""
+        bank, frame = self.bank, self._frame
+        rows = np.flatnonzero(frame.own_observed & bank.confirmed & ~lost & ~frame.reinitialised)
+        predicted = bank.covariances[rows, :2, :2]
+        others = bank.total_covariances(rows)[:, :2, :2] - predicted  # the alignment-error terms
+        innovations = frame.own_points[rows] - bank.states[rows, :2]
+        self.process_noise.observe(innovations, frame.own_covariances[rows] + others, predicted)
+        self.predictor.scale = self.process_noise.scale
 
     def _reacquire(self, row: int, point: np.ndarray, covariance: np.ndarray) -> None:
         """Restart lost ``row`` at a measurement, scored by its return's likelihood ratio (:mod:`.scoring`)."""

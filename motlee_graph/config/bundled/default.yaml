@@ -3,6 +3,7 @@
 # that this file equals the defaults.
 tracker:
   acceleration_noise: 1.0
+  process_noise_memory_frames: 300.0
   initial_speed_sigma: 1.0
   gate_probability: 0.999
   association_cost: likelihood
@@ -75,6 +76,7 @@ alignment:
       use_static: true
       use_dynamic: true
       use_sightings: auto
+      sighting_confidence: 0.99
       max_landmark_gap: 5.0
       icp_max_distance: 1.0
       icp_max_distance_limit: 1.0
