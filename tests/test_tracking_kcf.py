@@ -88,6 +88,7 @@ def config(**overrides) -> TrackerConfig:
         acceleration_noise=0.7,
         initial_speed_sigma=1.2,
         report_max_coast_std=None,  # these tests read coasting tracks too
+        process_noise_memory_frames=None,  # compared with Kalman filters of the configured Q
     )
     base.update(overrides)
     return TrackerConfig(**base)
