@@ -185,21 +185,27 @@ class _Pairing:
                 self.pair(row, local_row)
 
     def associate(self, unknown: list[int], gate: float) -> None:
-        """Step 3: track-to-track association of the rows with no link; (row, None) for those to adopt."""
+        """Step 3: track-to-track association of the rows with no link, first with the free established tracks,
+        then what is left with the tentative ones (a cascade: a tentative track beside an established one is
+        usually a false alarm's, and one that took a neighbour's row would be confirmed by its support as a
+        duplicate); (row, None) for those to adopt."""
         exchange, bank = self.exchange, self.bank
         free = self.free()
         matched: set[int] = set()
-        if len(free):
-            rows = np.array(unknown)
+        established = bank.established[free]
+        for candidates in (free[established], free[~established]):
+            rows = np.array([row for row in unknown if row not in matched])
+            if not len(candidates) or not len(rows):
+                continue
             found = assign_gated(
                 exchange.states[rows, :2],
                 exchange.covariances[rows, :2, :2],
-                bank.states[free, :2],
-                self.total[free],
+                bank.states[candidates, :2],
+                self.total[candidates],
                 gate,
             )
             for u, f in found:
-                row, local_row = int(rows[u]), int(free[f])
+                row, local_row = int(rows[u]), int(candidates[f])
                 self.converge_id(local_row, exchange.ids[row])
                 self.pair(row, local_row)
                 matched.add(row)
