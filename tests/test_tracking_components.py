@@ -147,6 +147,25 @@ def test_mapper_adopts_an_unknown_confirmed_row_and_associates_a_close_one():
     assert bank.ids == ["bravo.1"] and mapper.links == {("bravo", "bravo.1"): "bravo.1"}
 
 
+def test_mapper_pairs_an_unknown_row_with_an_established_track_before_a_nearer_tentative_one():
+    # bravo's person at (5, 0); alpha holds an established track of it at (4.8, 0) and, nearer the row, a
+    # tentative track started at a false alarm at (5.05, 0): the row must go to the established track (a
+    # tentative track taking it would be confirmed by bravo's support next to the established one: a duplicate)
+    exchange = exchange_from([[5.0, 0.0]])
+    bank = bank_with([[4.8, 0.0], [5.05, 0.0]])
+    bank.established[0] = bank.confirmed[0] = True
+    mapper = TrackMapper(CFG)
+    pairs = mapper.map(exchange, bank, np.zeros(2, dtype=bool), np.zeros(2, dtype=bool))
+    assert pairs == [(0, 0)]
+    assert bank.ids == ["t.0", "t.1"] and mapper.links == {("bravo", "bravo.0"): "t.0"}
+    # with no established track in the gate, the tentative one takes the row (and converges to its id)
+    exchange = exchange_from([[5.0, 0.0]])
+    bank = bank_with([[9.0, 0.0], [5.05, 0.0]])
+    bank.established[0] = bank.confirmed[0] = True
+    pairs = TrackMapper(CFG).map(exchange, bank, np.zeros(2, dtype=bool), np.zeros(2, dtype=bool))
+    assert pairs == [(0, 1)] and bank.ids == ["t.0", "bravo.0"]
+
+
 def test_mapper_drops_a_link_that_became_inconsistent():
     exchange = exchange_from([[0.0, 0.0]])
     bank = bank_with([[8.0, 0.0]], established=True)
