@@ -224,7 +224,10 @@ def test_two_robot_round_trip_over_the_in_process_bus():
         landmark_class="cone",
         initial_alignment={"alpha": Pose.from_gtsam(b_alpha), "bravo": Pose.from_gtsam(b_bravo)},
     )
-    team = make_team(scenario, aligner=RecordingAligner)
+    # one fixed Q for both robots: each robot's own process-noise estimate would predict bravo's copy of
+    # alpha's track with another Q, and the copies would then agree to about a millimetre, not exactly
+    config = Config(tracker=tracker_config(process_noise_memory_frames=None))
+    team = make_team(scenario, config, aligner=RecordingAligner)
     bus = InProcessBus(scenario)
     frames_of_local = {"alpha": b_alpha, "bravo": b_bravo}
     rng = np.random.default_rng(42)
