@@ -33,11 +33,13 @@ from typing import Literal, NamedTuple
 
 import gtsam
 import numpy as np
+from scipy.special import logsumexp
 
 from ..config import CorrespondenceConfig
 from ..geometry import pose_jacobians, rotation, transform_points
 from ..io.messages import Pose
 from ..tracking.association import mahalanobis_squared, solve_2x2_inverse
+from ..tracking.scoring import log_likelihoods
 from ..transport.messages import LandmarkEntry
 from ..types import AlignmentEstimate, DynamicCorrespondence, TeamPositions
 from .registration import icp_mutual_correspondences, mutual_pairs
@@ -290,31 +292,31 @@ def team_positions(estimates: dict[str, AlignmentEstimate], poses: dict[str, Pos
         return TeamPositions()
     points = np.array([estimates[n].transform.transformTo(np.array([poses[n].x, poses[n].y])) for n in names])
     sigmas = np.array([_or_zero(estimates[n].covariance) for n in names])
-    jac = pose_jacobians(np.eye(2), points)
-    return TeamPositions(tuple(names), points, jac @ sigmas @ jac.swapaxes(1, 2))
+    return TeamPositions(tuple(names), points, _inverse_mapped_covariances(points, sigmas))
 
 
 def _or_zero(covariance: np.ndarray | None) -> np.ndarray:
     return np.zeros((3, 3)) if covariance is None else covariance
 
 
-def _gaussian_density(residuals: np.ndarray, covariances: np.ndarray) -> np.ndarray:
-    """(n,) N(r; 0, S) of (n, 2) residuals under (n, 2, 2) covariances."""
-    d2 = np.einsum("ni,nij,nj->n", residuals, solve_2x2_inverse(covariances), residuals)
-    return np.exp(-0.5 * d2) / (2 * math.pi * np.sqrt(np.maximum(np.linalg.det(covariances), 1e-300)))
+def _inverse_mapped_covariances(points: np.ndarray, sigmas: np.ndarray) -> np.ndarray:
+    """(n, 2, 2) covariances of (n, 2) points ``q = inv(X) p`` under X's right-perturbation covariance ``sigmas``
+    ((3, 3) or (n, 3, 3)): ``[I | q_perp] Sigma [I | q_perp]^T``."""
+    jac = pose_jacobians(np.eye(2), points)
+    return jac @ sigmas @ jac.swapaxes(1, 2)
 
 
 def sighted_with_confidence(
     point: np.ndarray, noise: np.ndarray, target: np.ndarray, target_cov: np.ndarray, others: TeamPositions
 ) -> float:
     """Posterior probability that a detection at ``point`` (noise ``noise``) is of the robot predicted at
-    ``target`` (``target_cov``) and not of one of ``others`` (same frame), under equal priors."""
+    ``target`` (``target_cov``) and not of one of ``others`` (same frame), under equal priors:
+    ``1 / (1 + sum_k L_k / L_j)``, from the log-likelihoods (no underflow far from every robot)."""
     if not len(others.names):
         return 1.0
-    mine = _gaussian_density((point - target)[None], (noise + target_cov)[None])[0]
-    theirs = _gaussian_density(point - others.points, noise + others.covariances).sum()
-    total = mine + theirs
-    return 1.0 if total <= 0.0 else float(mine / total)
+    mine = log_likelihoods((point - target)[None], (noise + target_cov)[None])[0]
+    theirs = log_likelihoods(point - others.points, noise + others.covariances)
+    return float(1.0 / (1.0 + math.exp(min(logsumexp(theirs) - mine, 700.0))))
 
 
 class SightingPairs:
@@ -351,7 +353,7 @@ class SightingPairs:
         zero = np.zeros((2, 2))
         me = np.array([own_pose.x, own_pose.y])
         them = np.array([neighbor_pose.x, neighbor_pose.y])
-        check = team is not None and len(team.names) and self.confidence is not None
+        check = team is not None and self.confidence is not None
         if len(own) and own_noise is not None:
             jac = pose_jacobians(rot, own)
             s_own = rot @ own_noise @ rot.T + jac @ covariance @ np.swapaxes(jac, 1, 2)
@@ -384,8 +386,7 @@ class SightingPairs:
 def _placed(transform: gtsam.Pose2, point: np.ndarray, covariance: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """j's position ``point`` (j's frame) placed in i's, ``inv(X) p``, with X's covariance projected there."""
     placed = transform.transformTo(point)
-    jac = pose_jacobians(np.eye(2), placed[None])[0]
-    return placed, jac @ covariance @ jac.T
+    return placed, _inverse_mapped_covariances(placed[None], covariance)[0]
 
 
 def _in_neighbor_frame(team: TeamPositions, transform: gtsam.Pose2, covariance: np.ndarray) -> TeamPositions:

@@ -12,8 +12,8 @@ its start is forgotten), so the score and the Fisher information of ``ln s`` per
 and each frame takes the step ``ln s += sum g / (F_window + F_0)``, ``F_window`` the information of the last
 ``memory`` frames (exponential forgetting) and ``F_0`` a prior worth 20 innovations that hold all of the
 prediction's uncertainty. Where the sensor noise dominates S (C << R) an innovation says little about s and
-moves it little: a well-measured walker's track leaves s near 1, a sparsely seen robot's pulls it down.
-s stays within [``scale_min``, ``scale_max``].
+moves it little. s stays within [``scale_min``, ``scale_max``]. Measured (docs/benchmark.md): s settles at
+0.13-0.22 on the benchmark's simulated walkers and at 0.01-0.28 on the robots of MRCLAM dataset 6.
 """
 
 from __future__ import annotations

@@ -72,7 +72,7 @@ class ConstantVelocity:
             cached = self._cached[dt] = (self.transition(dt), self.process_noise(dt))
         a, q = cached
         predicted = states @ a.T
-        cov = a @ covariances @ a.T + (q if self.scale == 1.0 else q * self.scale)
+        cov = a @ covariances @ a.T + q * self.scale
         return predicted, 0.5 * (cov + cov.swapaxes(1, 2))
 
 
