@@ -9,13 +9,17 @@ the robot's local frame [m].
 * the rows to delete: tentative ones unobserved for ``tentative_kappa`` frames, established ones unobserved
   for ``kappa``, live ones whose position standard deviation exceeds ``max_position_std``; with the track
   score (:mod:`.scoring`), the score confirms and drops instead of ``confirm_hits``;
+* :func:`frame_rules`: ``coast_frames`` and ``tentative_kappa`` for a detector that reports what is in view less
+  often than every other frame, and :func:`change_rules`, which moves the rows across when they change;
 * :class:`FrameClock` and :func:`skip_frames`: a gap in the log counts as the frames it stands for;
 * :class:`DuplicateMerger`: two live tracks on top of each other for ``merge_frames`` frames are merged.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
+from dataclasses import replace
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -24,7 +28,48 @@ from ..config import TrackerConfig
 from .association import chi2_gate, solve_2x2_inverse
 from .bank import TrackBank, position_variance
 
-__all__ = ["DuplicateMerger", "FrameClock", "count_frame", "lose", "lost_rows", "skip_frames"]
+__all__ = [
+    "DuplicateMerger",
+    "FrameClock",
+    "change_rules",
+    "count_frame",
+    "frame_rules",
+    "lose",
+    "lost_rows",
+    "skip_frames",
+]
+
+REFERENCE_DETECTION_PROBABILITY = 0.5
+"""p_0: the configured frame counts hold for a detector that reports an object in view with at least this
+probability per frame (the simulated families measure 0.5-0.6, a person detector at full rate)."""
+
+
+def frame_rules(config: TrackerConfig, visible_detection_probability: float) -> TrackerConfig:
+    """``config`` with ``coast_frames`` and ``tentative_kappa`` for a detector that reports an object in view
+    with probability P_D per frame (:attr:`.scoring.DetectorStatistics.visible_detection_probability`).
+
+    A count of n frames without a report is the test "the object is gone", wrong with probability
+    ``(1 - P_D)^n`` while it is still in view. Below p_0 (:data:`REFERENCE_DETECTION_PROBABILITY`) both counts
+    grow so that this probability stays what the configured count gives at p_0:
+    ``n = ceil(n_config ln(1 - p_0) / ln(1 - P_D))``; ``coast_frames`` at most ``kappa``. At or above p_0,
+    ``config`` itself. A camera that reports every third frame (P_D 0.2) coasts 3.1 times as long."""
+    p = visible_detection_probability
+    if p >= REFERENCE_DETECTION_PROBABILITY:
+        return config
+    factor = math.log1p(-REFERENCE_DETECTION_PROBABILITY) / math.log1p(-p)
+    coast = min(math.ceil(config.coast_frames * factor), config.kappa)
+    tentative = math.ceil(config.tentative_kappa * factor)
+    return replace(config, coast_frames=coast, tentative_kappa=tentative)
+
+
+def change_rules(bank: TrackBank, old: TrackerConfig, new: TrackerConfig) -> None:
+    """Move the rows of ``bank`` from the frame counts of ``old`` to those of ``new``: a track that is lost
+    only under the new ``coast_frames`` is lost now (:func:`lose`), and one that was lost stays lost (its
+    staleness raised to the new count), so that no track comes back from being lost without a measurement."""
+    was_lost, now_lost = lost_rows(bank, old.coast_frames), lost_rows(bank, new.coast_frames)
+    bank.staleness[was_lost & ~now_lost] = new.coast_frames
+    if (becoming_lost := now_lost & ~was_lost).any():
+        lose(bank, becoming_lost, new.initial_speed_sigma, forget_velocity=new.lost_velocity_time is None)
 
 
 def lost_rows(bank: TrackBank, coast_frames: int) -> np.ndarray:

@@ -61,7 +61,13 @@ class DetectorStatistics:
     * ``birth_density`` beta_NT [1/m^2]: new tracks confirmed per frame over the same area;
     * ``area`` [m^2]: the sensing region, the sectors of bearing (5 deg each, body frame) in which a detection
       was ever made, out to the largest range seen: ``sum 1/2 dtheta r_max^2`` (at least 10 m^2, while
-      the detections seen so far fill only part of it).
+      the detections seen so far fill only part of it);
+    * ``visible_detection_probability``: the fraction of confirmed, live tracks predicted inside that region
+      that this robot measures in a frame, whether or not it measured them the frame before. It is the
+      detector's chance per frame of reporting an object in view, which the frame-count rules scale with
+      (:func:`~motlee_graph.tracking.management.frame_rules`): a camera that reports what is in view only
+      every third frame (MRCLAM) has ``detection_probability`` near its floor, as a track is never measured in
+      two frames in a row, and ``visible_detection_probability`` near 1/3.
 
     Every estimate starts from a prior worth 20 frames (P_D 0.9, 0.2 false alarms and 0.01 new targets per
     frame), so the first frames are not decided by a handful of counts.
@@ -72,6 +78,7 @@ class DetectorStatistics:
         self._trials, self._detected = _PRIOR_FRAMES, _PRIOR_FRAMES * _PRIOR_DETECTION
         self._frames, self._clutter = _PRIOR_FRAMES, _PRIOR_FRAMES * _PRIOR_CLUTTER
         self._births = _PRIOR_FRAMES * _PRIOR_BIRTHS
+        self._visible_trials, self._visible_detected = _PRIOR_FRAMES, _PRIOR_FRAMES * _PRIOR_DETECTION
         self._sectors = np.zeros(_BEARING_BINS, dtype=bool)
         self._range = 0.0
         self._area = _MIN_AREA  # cached: the properties below are read several times a frame
@@ -86,6 +93,18 @@ class DetectorStatistics:
         self._range = max(self._range, float(np.hypot(body_points[:, 0], body_points[:, 1]).max()))
         sector = 2.0 * math.pi / _BEARING_BINS
         self._area = max(0.5 * sector * np.count_nonzero(self._sectors) * self._range**2, _MIN_AREA)
+
+    def in_view(self, body_points: np.ndarray) -> np.ndarray:
+        """(n,) bool: which of the (n, 2) points [m] (body frame) lie inside the sensing region."""
+        bins = np.floor((np.arctan2(body_points[:, 1], body_points[:, 0]) + math.pi) / (2.0 * math.pi) * _BEARING_BINS)
+        inside = self._sectors[bins.astype(int) % _BEARING_BINS]
+        return inside & (np.einsum("ni,ni->n", body_points, body_points) <= self._range**2)
+
+    def count_visible(self, trials: int, detected: int) -> None:
+        """One frame's counts: ``detected`` of the ``trials`` tracks in view measured."""
+        f = self.forget
+        self._visible_trials = f * self._visible_trials + trials
+        self._visible_detected = f * self._visible_detected + detected
 
     def count(self, trials: int, detected: int, clutter: int) -> None:
         """One frame's counts: ``detected`` of ``trials`` tracks measured again, ``clutter`` detections that
@@ -108,6 +127,10 @@ class DetectorStatistics:
     @property
     def detection_probability(self) -> float:
         return min(max(self._detected / self._trials, 0.05), 0.99)
+
+    @property
+    def visible_detection_probability(self) -> float:
+        return min(max(self._visible_detected / self._visible_trials, 0.05), 0.99)
 
     @property
     def clutter_density(self) -> float:
@@ -149,15 +172,21 @@ class TrackScorer:
         if points:
             self.statistics.sense(np.array(points))
 
-    def count_association(self, bank: TrackBank, lost: np.ndarray, pairs, detections: int) -> None:
+    def count_association(
+        self, bank: TrackBank, lost: np.ndarray, pairs, detections: int, body_positions: np.ndarray
+    ) -> None:
         """Count this frame's association ``pairs`` ((detection, track row, stage) triples) of ``detections``
-        against the tracks before the frame: a confirmed live track this robot measured last frame is a trial
-        of P_D, a detection that explains no established track counts as clutter."""
+        against the tracks before the frame, whose predicted positions in the body frame are ``body_positions``
+        (n, 2) [m]: a confirmed live track this robot measured last frame is a trial of P_D, one predicted in
+        view a trial of the visible P_D; a detection that explains no established track counts as clutter."""
         tracks = np.array([track for _, track, _ in pairs], dtype=np.int64)
-        trials = bank.confirmed & ~lost & bank.own_seen
+        live = bank.confirmed & ~lost
+        trials = live & bank.own_seen
         detected = int(trials[tracks].sum())
         clutter = detections - int(bank.established[tracks].sum())
         self.statistics.count(int(trials.sum()), detected, clutter)
+        visible = live & self.statistics.in_view(body_positions)
+        self.statistics.count_visible(int(visible.sum()), int(visible[tracks].sum()))
 
     def return_score(self, bank: TrackBank, row: int, point: np.ndarray, covariance: np.ndarray) -> float:
         """The score of lost row ``row`` re-acquired at ``point`` (2,) of ``covariance`` (2, 2), before its

@@ -47,7 +47,7 @@ from .frame import FrameState
 from .identity import remember_seen
 from .initiation import TrackInitiator
 from .kcf import consider_update, kcf_update
-from .management import DuplicateMerger, FrameClock, count_frame, lost_rows, skip_frames
+from .management import DuplicateMerger, FrameClock, change_rules, count_frame, frame_rules, lost_rows, skip_frames
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
@@ -79,7 +79,7 @@ class KCFTracker:
         predictor: ConstantVelocity | None = None,
     ):
         self.robot = robot
-        self.config = cfg = config or TrackerConfig()
+        self.base_config = self.config = cfg = config or TrackerConfig()
         self.object_class = object_class
         self.predictor = predictor or ConstantVelocity(cfg.acceleration_noise)
         memory = cfg.process_noise_memory_frames
@@ -157,6 +157,7 @@ class KCFTracker:
         self._frame_open = True
         self._co_observed = CoObservations()
         dt = 0.0 if previous is None else stamp - previous
+        self._follow_detector()
         if missed := self.clock.missed(dt):  # a gap in the log: the frames it stands for age every track
             self.bank.keep(~skip_frames(self.bank, missed, self.config))
             self.mapper.keep_only(set(self.bank.ids))
@@ -169,13 +170,23 @@ class KCFTracker:
         scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
         gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
         pairs, frame.unassigned = match_detections(bank, own.points, own.covariances, lost, gate, by_likelihood, scorer)
-        self.scorer.count_association(bank, lost, pairs, len(own))
+        self.scorer.count_association(bank, lost, pairs, len(own), _to_body(odometry_pose, bank.states[:, :2]))
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
             if stage == 2:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
         if self.process_noise is not None:
             self._adapt_process_noise(lost)
+
+    def _follow_detector(self) -> None:
+        """Scale the frame counts to the detector's estimated chance of reporting an object in view
+        (:func:`~.management.frame_rules`); ``config`` is the config in effect, ``base_config`` the given one."""
+        rules = frame_rules(self.base_config, self.scorer.statistics.visible_detection_probability)
+        old = self.config
+        if (rules.coast_frames, rules.tentative_kappa) == (old.coast_frames, old.tentative_kappa):
+            return
+        change_rules(self.bank, old, rules)
+        self.config = self.mapper.config = self.merger.config = rules
 
     def _adapt_process_noise(self, lost: np.ndarray) -> None:
         """Take this frame's innovations on confirmed, live tracks into the process-noise scale, for the next
@@ -405,3 +416,10 @@ class KCFTracker:
         (:func:`.reporting.provisional_tracks`). Nothing of it outlasts the frame: once the alignment is trusted
         the same rows arrive coupled and are adopted under the same ids; if it is not, they stop being shown."""
         return self._provisional
+
+
+def _to_body(pose: gtsam.Pose2, points: np.ndarray) -> np.ndarray:
+    """(n, 2) local-frame points [m] in the body frame of ``pose`` (T_local_body): ``R^T (p - t)``."""
+    c, s = np.cos(pose.theta()), np.sin(pose.theta())
+    d = points - (pose.x(), pose.y())
+    return np.column_stack((c * d[:, 0] + s * d[:, 1], c * d[:, 1] - s * d[:, 0]))
