@@ -28,6 +28,7 @@ def config(**overrides) -> TrackerConfig:
         confirm_hits=3,
         tentative_kappa=3,
         confirmation="hits",  # these tests count hits (the track score has its own tests)
+        frame_counts="fixed",  # ... and frames, whatever the detector's estimated P_D (tested on its own)
         coast_frames=10,
         kappa=50,
         gate_probability=0.999,

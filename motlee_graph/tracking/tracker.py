@@ -181,6 +181,8 @@ class KCFTracker:
     def _follow_detector(self) -> None:
         """Scale the frame counts to the detector's estimated chance of reporting an object in view
         (:func:`~.management.frame_rules`); ``config`` is the config in effect, ``base_config`` the given one."""
+        if self.base_config.frame_counts == "fixed":
+            return
         rules = frame_rules(self.base_config, self.scorer.statistics.visible_detection_probability)
         old = self.config
         if (rules.coast_frames, rules.tentative_kappa) == (old.coast_frames, old.tentative_kappa):
