@@ -15,6 +15,7 @@ from motlee_graph.io.messages import Detection
 from motlee_graph.tracking import KCFTracker
 from motlee_graph.tracking.exchange import unambiguous
 from motlee_graph.tracking.gating import nearest_other_distance
+from motlee_graph.tracking.management import change_rules, frame_rules, lose, lost_rows
 
 IDENTITY = gtsam.Pose2()
 ZERO3 = np.zeros((3, 3))
@@ -316,6 +317,52 @@ def test_a_measured_track_is_reported_however_uncertain_its_measurements():
     cov = tracker.bank.covariances[0]
     assert np.sqrt(max(cov[0, 0], cov[1, 1])) > 0.2
     assert reported_ids(tracker) == ["alpha.0"]
+
+
+def test_frame_counts_scale_with_a_detector_that_reports_what_is_in_view_rarely():
+    """P_D >= p_0 = 0.5 keeps the configured counts; below, both grow by ln(1 - p_0) / ln(1 - P_D), so that a
+    visible object is lost as rarely as at p_0 (0.5^10 = 0.2^31.06 = 9.8e-4); coasting is bounded by kappa."""
+    cfg = config(frame_counts="detector", coast_frames=10, tentative_kappa=3, kappa=50)
+    assert frame_rules(cfg, 0.5) is cfg and frame_rules(cfg, 0.9) is cfg
+    rules = frame_rules(cfg, 0.2)
+    assert (rules.coast_frames, rules.tentative_kappa) == (32, 10)
+    assert 0.5**10 >= 0.8**rules.coast_frames and 0.5**3 >= 0.8**rules.tentative_kappa
+    assert 0.5**10 < 0.8 ** (rules.coast_frames - 2)  # and not much longer than that
+    assert frame_rules(cfg, 0.05).coast_frames == cfg.kappa
+
+
+def test_changed_frame_counts_keep_lost_tracks_lost_and_lose_the_newly_overdue():
+    tracker = KCFTracker("alpha", config(confirm_hits=1, coast_frames=10))
+    for k in range(3):
+        solo_frame(tracker, k, [[1.0, 1.0], [-1.0, 2.0]])
+    bank = tracker.bank
+    bank.staleness[:] = (12, 7)  # the first is lost at coast_frames 10, the second coasts
+    bank.states[:, 2:] = 0.3
+    lose(bank, np.array([True, False]), 1.0)
+    change_rules(bank, config(coast_frames=10), config(coast_frames=30))
+    assert lost_rows(bank, 30).tolist() == [True, False] and bank.staleness.tolist() == [30, 7]
+    change_rules(bank, config(coast_frames=30), config(coast_frames=5))
+    assert lost_rows(bank, 5).tolist() == [True, True]
+    assert not bank.confirmed[1] and bank.hits[1] == 0  # lost as lose() does it: confirmed again on return
+
+
+def test_a_detector_reporting_a_third_of_the_frames_keeps_its_track_with_scaled_counts():
+    """An object in view, reported in a random third of the frames: the visible P_D is estimated near 1/3. With
+    the configured counts (coast_frames 3: lost after 3 misses in a row, 30 % of the time) the track is often
+    lost and must be confirmed again; scaled to the detector (coast_frames 5-6) it is reported far longer."""
+    shown = {}
+    for mode in ("fixed", "detector"):
+        rng = np.random.default_rng(1)
+        tracker = KCFTracker("alpha", config(frame_counts=mode, confirm_hits=2, coast_frames=3, tentative_kappa=3))
+        reports = []
+        for k in range(900):
+            far = [[6.0, 1.0]] if k == 0 else []  # one detection further out on the same bearing: the range seen
+            solo_frame(tracker, k, far + ([[3.0, 0.5]] if rng.random() < 1 / 3 else []))
+            reports.append(bool(tracker.confirmed_tracks()))
+        shown[mode] = np.mean(reports[-300:])
+        np.testing.assert_allclose(tracker.scorer.statistics.visible_detection_probability, 1 / 3, atol=0.03)
+        assert tracker.config.coast_frames == (3 if mode == "fixed" else 6) and tracker.base_config.coast_frames == 3
+    assert shown["fixed"] < 0.6 and shown["detector"] > 0.8
 
 
 def test_object_reappearing_far_from_a_lost_track_is_a_new_track():
