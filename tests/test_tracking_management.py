@@ -322,12 +322,14 @@ def test_a_measured_track_is_reported_however_uncertain_its_measurements():
 def test_frame_counts_scale_with_a_detector_that_reports_what_is_in_view_rarely():
     """P_D >= p_0 = 0.5 keeps the configured counts; below, both grow by ln(1 - p_0) / ln(1 - P_D), so that a
     visible object is lost as rarely as at p_0 (0.5^10 = 0.2^31.06 = 9.8e-4); coasting is bounded by kappa."""
-    cfg = config(frame_counts="detector", coast_frames=10, tentative_kappa=3, kappa=50)
+    cfg = config(frame_counts="detector", coast_frames=10, tentative_kappa=3, kappa=50, report_max_coast_std=0.2)
     assert frame_rules(cfg, 0.5) is cfg and frame_rules(cfg, 0.9) is cfg
     rules = frame_rules(cfg, 0.2)
     assert (rules.coast_frames, rules.tentative_kappa) == (32, 10)
     assert 0.5**10 >= 0.8**rules.coast_frames and 0.5**3 >= 0.8**rules.tentative_kappa
     assert 0.5**10 < 0.8 ** (rules.coast_frames - 2)  # and not much longer than that
+    factor = np.log(0.5) / np.log(0.8)
+    np.testing.assert_allclose(rules.report_max_coast_std, cfg.report_max_coast_std * factor)
     assert frame_rules(cfg, 0.05).coast_frames == cfg.kappa
 
 

@@ -117,7 +117,8 @@ class TrackerConfig:
     its velocity is forgotten and its position uncertainty grows as a random walk (``lost_diffusion``),
     but it keeps its id for re-identification until it is deleted."""
     frame_counts: Literal["detector", "fixed"] = "detector"
-    """How ``coast_frames`` and ``tentative_kappa`` apply. "detector": as floors, scaled up for a detector that
+    """How ``coast_frames``, ``tentative_kappa`` and ``report_max_coast_std`` apply. "detector": as floors,
+    scaled up for a detector that
     reports an object in view with a probability P_D below 0.5 per frame (estimated online, the
     fraction of confirmed live tracks inside the robot's sensing region that it measures), so that a track
     of an object still in view is lost as rarely as at P_D = 0.5: ``n ln(0.5) / ln(1 - P_D)`` frames

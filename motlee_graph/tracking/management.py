@@ -9,8 +9,9 @@ the robot's local frame [m].
 * the rows to delete: tentative ones unobserved for ``tentative_kappa`` frames, established ones unobserved
   for ``kappa``, live ones whose position standard deviation exceeds ``max_position_std``; with the track
   score (:mod:`.scoring`), the score confirms and drops instead of ``confirm_hits``;
-* :func:`frame_rules`: ``coast_frames`` and ``tentative_kappa`` for a detector that reports what is in view less
-  often than every other frame, and :func:`change_rules`, which moves the rows across when they change;
+* :func:`frame_rules`: ``coast_frames``, ``tentative_kappa`` and ``report_max_coast_std`` for a detector that
+  reports what is in view less often than every other frame, and :func:`change_rules`, which moves the rows
+  across when they change;
 * :class:`FrameClock` and :func:`skip_frames`: a gap in the log counts as the frames it stands for;
 * :class:`DuplicateMerger`: two live tracks on top of each other for ``merge_frames`` frames are merged.
 """
@@ -51,15 +52,18 @@ def frame_rules(config: TrackerConfig, visible_detection_probability: float) -> 
     A count of n frames without a report is the test "the object is gone", wrong with probability
     ``(1 - P_D)^n`` while it is still in view. Below p_0 (:data:`REFERENCE_DETECTION_PROBABILITY`) both counts
     grow so that this probability stays what the configured count gives at p_0:
-    ``n = ceil(n_config ln(1 - p_0) / ln(1 - P_D))``; ``coast_frames`` at most ``kappa``. At or above p_0,
-    ``config`` itself. A camera that reports every third frame (P_D 0.2) coasts 3.1 times as long."""
+    ``n = ceil(n_config ln(1 - p_0) / ln(1 - P_D))``; ``coast_frames`` at most ``kappa``. The gaps between
+    measurements grow by the same factor, and with them the position error a velocity error leaves (linear in
+    time): ``report_max_coast_std`` is multiplied by it too. At or above p_0, ``config`` itself. A camera that
+    reports what is in view in one frame of five (P_D 0.2) coasts 3.1 times as long."""
     p = visible_detection_probability
     if p >= REFERENCE_DETECTION_PROBABILITY:
         return config
     factor = math.log1p(-REFERENCE_DETECTION_PROBABILITY) / math.log1p(-p)
     coast = min(math.ceil(config.coast_frames * factor), config.kappa)
     tentative = math.ceil(config.tentative_kappa * factor)
-    return replace(config, coast_frames=coast, tentative_kappa=tentative)
+    report = None if config.report_max_coast_std is None else config.report_max_coast_std * factor
+    return replace(config, coast_frames=coast, tentative_kappa=tentative, report_max_coast_std=report)
 
 
 def change_rules(bank: TrackBank, old: TrackerConfig, new: TrackerConfig) -> None:

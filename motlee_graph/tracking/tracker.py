@@ -186,7 +186,7 @@ class KCFTracker:
         rules = frame_rules(self.base_config, self.scorer.statistics.visible_detection_probability)
         old = self.config
         if (rules.coast_frames, rules.tentative_kappa) == (old.coast_frames, old.tentative_kappa):
-            return
+            return  # the report limit changes with them (it is continuous; followed at the counts' steps)
         change_rules(self.bank, old, rules)
         self.config = self.mapper.config = self.merger.config = rules
 
