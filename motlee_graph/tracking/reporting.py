@@ -46,6 +46,7 @@ def provisional_tracks(
     senders: Collection[str],
     mapped: dict[str, set[int]],
     gate: float,
+    previous: Collection[str] = (),
 ) -> tuple[Track, ...]:
     """Neighbours' rows to show this frame without fusing or adopting them (local frame).
 
@@ -57,20 +58,25 @@ def provisional_tracks(
     * this robot holds no track of that id;
     * no ``shown`` local track and no other sender's provisional row explains it (squared Mahalanobis
       distance of the positions within ``gate``). One sender's rows are distinct objects.
+
+    Rows under an id in ``previous`` (the ids shown provisionally last frame) go first, then the others, each
+    in sender order: where two senders show one object, it keeps the id it was shown under (a new sender's
+    row of it is explained by the shown one), not whichever sender comes first this frame.
     """
     if not senders:
         return ()
     taken = set(bank.ids)
     positions, covariances = bank.states[shown, :2], np.zeros((0, 2, 2))  # what can explain a row
     out: list[Track] = []
-    for exchange in sorted(exchanges, key=lambda e: e.sender):
-        if exchange.sender not in senders:
-            continue
+    ordered = sorted((e for e in exchanges if e.sender in senders), key=lambda e: e.sender)
+    for shown_before, exchange in [(True, e) for e in ordered] + [(False, e) for e in ordered]:
         recent = exchange.observed | (exchange.staleness < 2)
         rows = [
             row
             for row in np.flatnonzero(exchange.confirmed & recent)
-            if row not in mapped[exchange.sender] and exchange.ids[row] not in taken
+            if row not in mapped[exchange.sender]
+            and exchange.ids[row] not in taken
+            and (exchange.ids[row] in previous) == shown_before
         ]
         if not rows:
             continue

@@ -266,7 +266,8 @@ class KCFTracker:
         self._manage()
         shown = self.reported()
         gate = self._gate(self.config.track_gate_probability)
-        self._provisional = provisional_tracks(bank, shown, exchanges, provisional_from, intake.mapped, gate)
+        previous = {track.id for track in self._provisional}
+        self._provisional = provisional_tracks(bank, shown, exchanges, provisional_from, intake.mapped, gate, previous)
         self._frame_open = False
 
     def _take(self, exchange: TrackExchange, intake: Intake) -> None:
