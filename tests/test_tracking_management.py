@@ -542,6 +542,20 @@ def test_uncoupled_neighbour_tracks_are_shown_provisionally_but_never_adopted():
     assert reported_ids(alpha) == ["alpha.0"] and alpha.provisional_tracks() == ()
 
 
+def test_a_provisional_track_keeps_its_id_when_a_second_sender_shows_the_object():
+    """Charlie sees nothing. Bravo tracks an object first, and charlie shows it as bravo's; when alpha (first in
+    sender order) shows the same object too, charlie keeps showing it under bravo's id (no identity switch)."""
+    cfg = config(confirm_hits=1)
+    team = [KCFTracker(name, cfg) for name in ("alpha", "bravo", "charlie")]
+    provisional = {"charlie": {"alpha", "bravo"}}
+    for k in range(2):
+        team_frame(team, k, {"bravo": [[1.02, 0.99]]}, coupled=False, provisional=provisional)
+    assert [t.id for t in team[2].provisional_tracks()] == ["bravo.0"]
+    for k in range(2, 6):
+        team_frame(team, k, {"alpha": [[1.0, 1.0]], "bravo": [[1.02, 0.99]]}, coupled=False, provisional=provisional)
+        assert [t.id for t in team[2].provisional_tracks()] == ["bravo.0"], k
+
+
 def test_one_object_shown_by_two_senders_is_shown_once_and_stale_rows_not_at_all():
     """Charlie sees nothing; alpha and bravo each track one object under their own ids: charlie shows
     alpha's row only. Rows their sender has not observed for three frames are not shown."""
