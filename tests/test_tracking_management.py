@@ -29,7 +29,7 @@ def config(**overrides) -> TrackerConfig:
         confirm_hits=3,
         tentative_kappa=3,
         confirmation="hits",  # these tests count hits (the track score has its own tests)
-        frame_counts="fixed",  # ... and frames, whatever the detector's estimated P_D (tested on its own)
+        frame_counts="fixed",  # ... and frames as given (the detector-scaled counts have their own tests)
         coast_frames=10,
         kappa=50,
         gate_probability=0.999,

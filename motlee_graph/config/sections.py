@@ -116,14 +116,16 @@ class TrackerConfig:
     """A confirmed track that no robot observed for this many frames is *lost*: it is no longer reported,
     its velocity is forgotten and its position uncertainty grows as a random walk (``lost_diffusion``),
     but it keeps its id for re-identification until it is deleted."""
-    frame_counts: Literal["detector", "fixed"] = "detector"
-    """How ``coast_frames``, ``tentative_kappa`` and ``report_max_coast_std`` apply. "detector": as floors,
-    scaled up for a detector that
+    frame_counts: Literal["detector", "fixed"] = "fixed"
+    """How ``coast_frames``, ``tentative_kappa`` and ``report_max_coast_std`` apply. "fixed" (the default): as
+    given. "detector": as floors, scaled up for a detector that
     reports an object in view with a probability P_D below 0.5 per frame (estimated online, the
     fraction of confirmed live tracks inside the robot's sensing region that it measures), so that a track
     of an object still in view is lost as rarely as at P_D = 0.5: ``n ln(0.5) / ln(1 - P_D)`` frames
     (:func:`~motlee_graph.tracking.management.frame_rules`; MRCLAM's cameras, at P_D about 0.2, coast 3 times
-    as long). "fixed": as given."""
+    as long). Not the default: the estimate reads 0.5-0.6 in the ``clutter`` family, whose detector finds
+    70-90 % of the people in view (tracks of false alarms and of people who left count as misses), and there
+    the scaled counts cost 0.02 team MOTA with ``graph`` and 0.08 with ``groundtruth`` (docs/benchmark.md)."""
     lost_diffusion: float = 1.0
     """Position random-walk intensity [m^2/s] of a lost track (a pedestrian's wandering), when
     ``lost_velocity_time`` is None."""

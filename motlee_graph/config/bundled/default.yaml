@@ -22,7 +22,7 @@ tracker:
   lost_speed_sigma: 0.75
   reacquire_velocity: gap
   coast_frames: 10
-  frame_counts: detector
+  frame_counts: fixed
   lost_diffusion: 1.0
   kappa: 300
   tentative_kappa: 3
