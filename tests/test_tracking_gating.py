@@ -38,6 +38,27 @@ def test_candidates_hold_every_pair_inside_the_gate(seed):
     assert len(found) < 0.25 * m * n  # far fewer than every pair
 
 
+@pytest.mark.parametrize(("seed", "m", "n"), [(0, 1, 1), (1, 1, 300), (2, 40, 30), (3, 150, 140), (4, 2, 1)])
+def test_bounded_distances_equal_every_pair_distances_inside_the_gate(seed, m, n):
+    """The pairs the bound keeps have the dense d^2 to the last bit, every pair inside the gate is kept (with
+    huge, near-singular and NaN covariances), and the assignment is the same."""
+    rng = np.random.default_rng(seed)
+    a = rng.uniform(0, 20, (m, 2))
+    b = np.vstack([a[: n // 2] + rng.normal(scale=0.3, size=(min(m, n // 2), 2)), rng.uniform(0, 20, (n, 2))])[:n]
+    cov_a = random_covariances(rng, m, rng.uniform(0.02, 0.5, m))
+    cov_b = random_covariances(rng, n, np.where(rng.random(n) < 0.05, 30.0, rng.uniform(0.05, 0.5, n)))
+    cov_b[rng.random(n) < 0.05] = np.diag([1e-12, 4.0])
+    if n > 2:
+        cov_b[1] = np.nan
+    gate = chi2_gate(0.999)
+    dense = association.mahalanobis_squared(a, cov_a, b, cov_b)
+    bounded = association.gated_mahalanobis_squared(a, cov_a, b, cov_b, gate)
+    inside = ~(dense > gate)
+    np.testing.assert_array_equal(bounded[inside], dense[inside])  # NaN where NaN
+    assert not (bounded[~inside] <= gate).any()
+    assert association.gnn_assign(bounded, gate) == association.gnn_assign(dense, gate)
+
+
 @pytest.mark.parametrize(("seed", "by_likelihood"), [(0, False), (1, True), (2, True), (3, False)])
 def test_grouped_assignment_equals_the_dense_one(seed, by_likelihood):
     rng = np.random.default_rng(seed)

@@ -20,12 +20,13 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.stats import chi2
 
-from .gating import candidate_pairs
+from .gating import candidate_pairs, largest_sigma
 
 __all__ = [
     "assign_cascade",
     "assign_gated",
     "chi2_gate",
+    "gated_mahalanobis_squared",
     "gnn_assign",
     "likelihood_costs",
     "mahalanobis_squared",
@@ -36,6 +37,10 @@ _BLOCKED = 1e12
 DENSE_PAIRS = 1 << 16
 """Up to this many measurement-track pairs an association is one dense problem (every bundled log)."""
 _ANY_FINITE = float(np.finfo(float).max)  # a gate that admits every finite cost
+BOUNDED_PAIRS = 256
+"""From this many pairs a dense d^2 association evaluates the quadratic form only where a cheap bound lets a
+pair pass the gate (:func:`gated_mahalanobis_squared`); below, on every pair (the bound costs more than it saves)."""
+_BOUND_MARGIN = 1.0 + 1e-6  # widens the bound's gate: no pair that the exact d^2 admits is lost to rounding
 
 
 @cache
@@ -72,6 +77,40 @@ def mahalanobis_squared(
     innovation = measurements[:, None, :] - predicted_positions[None, :, :]
     s_inv = solve_2x2_inverse(measurement_covariances[:, None] + predicted_covariances[None, :])
     return np.einsum("mni,mnij,mnj->mn", innovation, s_inv, innovation)
+
+
+def gated_mahalanobis_squared(
+    measurements: np.ndarray,
+    measurement_covariances: np.ndarray,
+    predicted_positions: np.ndarray,
+    predicted_covariances: np.ndarray,
+    gate: float,
+) -> np.ndarray:
+    """(M, N) :func:`mahalanobis_squared`, the same values, where ``d^2`` can be within ``gate``; inf elsewhere.
+
+    ``d^2 = r^T S^-1 r >= |r|^2 / lambda_max(S)`` and ``sqrt(lambda_max(R + P)) <= sigma_R + sigma_P`` (the
+    largest standard deviations, :mod:`.gating`), so a pair with ``|r|^2 > gate (sigma_R + sigma_P)^2`` is
+    outside the gate: that bound costs a few operations per pair, and the quadratic form (a 2x2 inverse and a
+    three-operand product) is evaluated on the other pairs only, with the same arithmetic per pair as
+    :func:`mahalanobis_squared`, so the values it keeps are equal to the last bit.
+    """
+    m, n = len(measurements), len(predicted_positions)
+    out = np.full((m, n), np.inf)
+    dx = measurements[:, None, 0] - predicted_positions[None, :, 0]
+    dy = measurements[:, None, 1] - predicted_positions[None, :, 1]
+    reach = largest_sigma(measurement_covariances)[:, None] + largest_sigma(predicted_covariances)[None, :]
+    # written to fail (keep the pair) on NaN: a covariance without bound leaves every pair a candidate
+    rows, cols = np.nonzero(~(dx * dx + dy * dy > (gate * _BOUND_MARGIN) * (reach * reach)))
+    if not len(rows):
+        return out
+    # einsum reduces a stack of one matrix in another order than a longer stack (the last bit can differ): a lone
+    # pair of a larger matrix is evaluated twice, as mahalanobis_squared evaluates it among the others
+    lone = len(rows) == 1 and m * n > 1
+    pick = (np.repeat(rows, 2), np.repeat(cols, 2)) if lone else (rows, cols)
+    innovation = measurements[pick[0]] - predicted_positions[pick[1]]
+    s_inv = solve_2x2_inverse(measurement_covariances[pick[0]] + predicted_covariances[pick[1]])
+    out[rows, cols] = np.einsum("ni,nij,nj->n", innovation, s_inv, innovation)[: len(rows)]
+    return out
 
 
 def likelihood_costs(
@@ -152,6 +191,14 @@ def assign_gated(
 def _assign_dense(
     measurements, measurement_covariances, predicted_positions, predicted_covariances, gate, by_likelihood, bound=None
 ):
+    if not by_likelihood and len(measurements) * len(predicted_positions) >= BOUNDED_PAIRS:
+        # only the pairs inside the gate matter to gnn_assign; the likelihood costs' shift needs every pair's S
+        return gnn_assign(
+            gated_mahalanobis_squared(
+                measurements, measurement_covariances, predicted_positions, predicted_covariances, gate
+            ),
+            gate,
+        )
     costs = mahalanobis_squared(measurements, measurement_covariances, predicted_positions, predicted_covariances)
     if by_likelihood:
         innovation = measurement_covariances[:, None] + predicted_covariances[None]
