@@ -52,10 +52,15 @@ def test_bounded_distances_equal_every_pair_distances_inside_the_gate(seed, m, n
         cov_b[1] = np.nan
     gate = chi2_gate(0.999)
     dense = association.mahalanobis_squared(a, cov_a, b, cov_b)
-    bounded = association.gated_mahalanobis_squared(a, cov_a, b, cov_b, gate)
-    inside = ~(dense > gate)
-    np.testing.assert_array_equal(bounded[inside], dense[inside])  # NaN where NaN
-    assert not (bounded[~inside] <= gate).any()
+    rows, cols, d2 = association.gated_mahalanobis_squared(a, cov_a, b, cov_b, gate)
+    assert (np.lexsort((cols, rows)) == np.arange(len(rows))).all()
+    np.testing.assert_array_equal(d2, dense[rows, cols])  # NaN where NaN
+    kept = np.zeros(dense.shape, dtype=bool)
+    kept[rows, cols] = True
+    assert kept[~(dense > gate)].all()
+    bounded = np.full(dense.shape, np.inf)
+    bounded[rows, cols] = d2
+    assert association.gnn_assign_pairs(rows, cols, d2, gate) == association.gnn_assign(dense, gate)
     assert association.gnn_assign(bounded, gate) == association.gnn_assign(dense, gate)
 
 

@@ -28,6 +28,7 @@ __all__ = [
     "chi2_gate",
     "gated_mahalanobis_squared",
     "gnn_assign",
+    "gnn_assign_pairs",
     "likelihood_costs",
     "mahalanobis_squared",
     "solve_2x2_inverse",
@@ -85,32 +86,31 @@ def gated_mahalanobis_squared(
     predicted_positions: np.ndarray,
     predicted_covariances: np.ndarray,
     gate: float,
-) -> np.ndarray:
-    """(M, N) :func:`mahalanobis_squared`, the same values, where ``d^2`` can be within ``gate``; inf elsewhere.
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(rows, cols, d2)``: the pairs (measurement, position), in row-major order, whose ``d^2`` can be within
+    ``gate``, with :func:`mahalanobis_squared`'s values for them; every pair that it puts inside the gate is one.
 
     ``d^2 = r^T S^-1 r >= |r|^2 / lambda_max(S)`` and ``sqrt(lambda_max(R + P)) <= sigma_R + sigma_P`` (the
     largest standard deviations, :mod:`.gating`), so a pair with ``|r|^2 > gate (sigma_R + sigma_P)^2`` is
     outside the gate: that bound costs a few operations per pair, and the quadratic form (a 2x2 inverse and a
     three-operand product) is evaluated on the other pairs only, with the same arithmetic per pair as
-    :func:`mahalanobis_squared`, so the values it keeps are equal to the last bit.
+    :func:`mahalanobis_squared`, so the values are equal to the last bit.
     """
     m, n = len(measurements), len(predicted_positions)
-    out = np.full((m, n), np.inf)
     dx = measurements[:, None, 0] - predicted_positions[None, :, 0]
     dy = measurements[:, None, 1] - predicted_positions[None, :, 1]
     reach = largest_sigma(measurement_covariances)[:, None] + largest_sigma(predicted_covariances)[None, :]
     # written to fail (keep the pair) on NaN: a covariance without bound leaves every pair a candidate
     rows, cols = np.nonzero(~(dx * dx + dy * dy > (gate * _BOUND_MARGIN) * (reach * reach)))
     if not len(rows):
-        return out
+        return rows, cols, np.zeros(0)
     # einsum reduces a stack of one matrix in another order than a longer stack (the last bit can differ): a lone
     # pair of a larger matrix is evaluated twice, as mahalanobis_squared evaluates it among the others
     lone = len(rows) == 1 and m * n > 1
     pick = (np.repeat(rows, 2), np.repeat(cols, 2)) if lone else (rows, cols)
     innovation = measurements[pick[0]] - predicted_positions[pick[1]]
     s_inv = solve_2x2_inverse(measurement_covariances[pick[0]] + predicted_covariances[pick[1]])
-    out[rows, cols] = np.einsum("ni,nij,nj->n", innovation, s_inv, innovation)[: len(rows)]
-    return out
+    return rows, cols, np.einsum("ni,nij,nj->n", innovation, s_inv, innovation)[: len(rows)]
 
 
 def likelihood_costs(
@@ -155,6 +155,29 @@ def gnn_assign(costs: np.ndarray, gate: float) -> list[tuple[int, int]]:
     return [(int(rows[i]), int(cols[j])) for i, j in zip(r[keep], c[keep], strict=True)]
 
 
+def gnn_assign_pairs(rows: np.ndarray, cols: np.ndarray, costs: np.ndarray, gate: float) -> list[tuple[int, int]]:
+    """:func:`gnn_assign` of a sparse cost matrix, the same pairs: ``costs`` (K,) of the pairs ``(rows, cols)``, in
+    row-major order, each at most once; the pairs not given are inadmissible. For large, sparse problems (the
+    dense form's few operations per pair cost less on a small matrix than this one's sorting)."""
+    admissible = costs <= gate
+    if not admissible.all():
+        rows, cols, costs = rows[admissible], cols[admissible], costs[admissible]
+    if not len(rows):
+        return []
+    unique_rows, row_of = np.unique(rows, return_inverse=True)
+    unique_cols, col_of = np.unique(cols, return_inverse=True)
+    if len(unique_rows) == len(rows) == len(unique_cols) and costs.max() < _BLOCKED:
+        # No row or column has a choice (the usual frame): every admissible pair is in the optimum, which is
+        # unique (any other one takes at least two blocked pairs), and in row order as the solver returns it.
+        return list(zip(rows.tolist(), cols.tolist(), strict=True))
+    # Only rows/columns with an admissible pair take part; blocked pairs get a huge cost.
+    sub = np.full((len(unique_rows), len(unique_cols)), _BLOCKED)
+    sub[row_of, col_of] = costs
+    r, c = linear_sum_assignment(sub)
+    keep = sub[r, c] < _BLOCKED
+    return list(zip(unique_rows[r[keep]].tolist(), unique_cols[c[keep]].tolist(), strict=True))
+
+
 def assign_gated(
     measurements: np.ndarray,
     measurement_covariances: np.ndarray,
@@ -193,12 +216,10 @@ def _assign_dense(
 ):
     if not by_likelihood and len(measurements) * len(predicted_positions) >= BOUNDED_PAIRS:
         # only the pairs inside the gate matter to gnn_assign; the likelihood costs' shift needs every pair's S
-        return gnn_assign(
-            gated_mahalanobis_squared(
-                measurements, measurement_covariances, predicted_positions, predicted_covariances, gate
-            ),
-            gate,
+        pairs = gated_mahalanobis_squared(
+            measurements, measurement_covariances, predicted_positions, predicted_covariances, gate
         )
+        return gnn_assign_pairs(*pairs, gate)
     costs = mahalanobis_squared(measurements, measurement_covariances, predicted_positions, predicted_covariances)
     if by_likelihood:
         innovation = measurement_covariances[:, None] + predicted_covariances[None]
