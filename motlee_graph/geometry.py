@@ -39,6 +39,7 @@ __all__ = [
     "pose_to_matrix",
     "right_to_left_covariance",
     "rotation",
+    "state_rotation",
     "symmetrize",
     "transform_points",
     "transform_points_with_covariance",
@@ -80,6 +81,7 @@ class _Recent:
 
 
 _ROTATIONS = _Recent()
+_STATE_ROTATIONS = _Recent()
 _SQRTS = _Recent()
 
 
@@ -92,6 +94,18 @@ def rotation(theta: float) -> np.ndarray:
         return np.array([[c, -s], [s, c]])
 
     return _ROTATIONS.get(theta.hex(), compute)  # hex: -0.0 and 0.0 are different keys
+
+
+def state_rotation(theta: float) -> np.ndarray:
+    """4x4 ``diag(R(theta), R(theta))``, read-only: rotates a state (x, y, vx, vy), position and velocity."""
+    theta = float(theta)
+
+    def compute() -> np.ndarray:
+        out = np.zeros((4, 4))
+        out[:2, :2] = out[2:, 2:] = rotation(theta)
+        return out
+
+    return _STATE_ROTATIONS.get(theta.hex(), compute)
 
 
 def pose_to_matrix(pose: gtsam.Pose2) -> np.ndarray:

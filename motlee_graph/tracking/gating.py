@@ -16,6 +16,10 @@ from scipy.spatial import cKDTree
 
 __all__ = ["candidate_pairs", "largest_sigma", "nearest_other_distance"]
 
+_BRUTE_FORCE_PAIRS = 4096
+"""Up to this many (query, point) pairs :func:`nearest_other_distance` measures them all: building a k-d tree
+costs more than that."""
+
 
 def largest_sigma(covariances: np.ndarray) -> np.ndarray:
     """(n,) the largest standard deviation of each of (n, 2, 2) symmetric covariances (closed form)."""
@@ -27,11 +31,16 @@ def largest_sigma(covariances: np.ndarray) -> np.ndarray:
 
 def nearest_other_distance(points: np.ndarray, members: np.ndarray | None = None) -> np.ndarray:
     """(m,) the distance [m] from each of (m, 2) ``members`` of the (n, 2) ``points`` (default: all of them) to
-    the nearest other point (inf when there is none): the second-nearest neighbour in a k-d tree, since the
-    nearest is the member itself. n log n."""
+    the nearest other point (inf when there is none): the second-nearest neighbour, since the nearest is the
+    member itself; in a k-d tree (n log n) but for a few points."""
     queries = points if members is None else members
     if len(points) < 2:
         return np.full(len(queries), np.inf)
+    if len(points) * len(queries) <= _BRUTE_FORCE_PAIRS:
+        # every distance, the second smallest per query: as the tree's, sqrt(dx^2 + dy^2), to the last bit
+        dx = queries[:, None, 0] - points[None, :, 0]
+        dy = queries[:, None, 1] - points[None, :, 1]
+        return np.sqrt(np.partition(dx * dx + dy * dy, 1, axis=1)[:, 1])
     distances, _ = cKDTree(points).query(queries, k=2)
     return distances[:, 1]
 

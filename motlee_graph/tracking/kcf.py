@@ -70,17 +70,22 @@ def kcf_update(
     x = prior_states.copy()
     observed = np.abs(info_matrices).reshape(n, 4).max(axis=1) > 0
     if observed.any():
-        po = p[observed]
-        w = info_matrices[observed]
+        # every track observed (the usual frame): the whole stacks, not copies of them (the same values, and,
+        # contiguous, the same memory layout, so the same arithmetic)
+        whole = observed.all() and p.flags.c_contiguous and prior_states.flags.c_contiguous
+        rows = slice(None) if whole else observed
+        po = p[rows]
+        w = info_matrices[rows]
         ph = po[:, :, :2]  # P H^T, (n, 4, 2)
         inner = solve_2x2_inverse(w) + po[:, :2, :2]  # W^-1 + H P H^T
         gain = ph @ solve_2x2_inverse(inner)  # (n, 4, 2)
         mo = po - gain @ ph.swapaxes(1, 2)
-        m[observed] = 0.5 * (mo + mo.swapaxes(1, 2))
-        xo = prior_states[observed]
+        mo = 0.5 * (mo + mo.swapaxes(1, 2))
+        m[rows] = mo
+        xo = prior_states[rows]
         # M (y - Y x^+) = M H^T (w - W H x^+)
-        residual = info_vectors[observed] - np.einsum("nij,nj->ni", w, xo[:, :2])
-        x[observed] = xo + np.einsum("nij,nj->ni", m[observed][:, :, :2], residual)
+        residual = info_vectors[rows] - np.einsum("nij,nj->ni", w, xo[:, :2])
+        x[rows] = xo + np.einsum("nij,nj->ni", mo[:, :, :2], residual)
     if consensus is not None:
         x = x + np.einsum("nij,nj->ni", consensus_gain(m), consensus)
     return x, m

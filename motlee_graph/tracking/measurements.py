@@ -33,6 +33,7 @@ from ..geometry import (
     pose_jacobians,
     right_to_left_covariance,
     rotation,
+    state_rotation,
     transform_points_with_covariance,
     transform_state,
 )
@@ -82,9 +83,7 @@ def transform_tracks(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(N, 4) states and (N, 4, 4) covariances -> neighbour's frame (positions by T, velocities by R)."""
     rot = rotation(alignment.theta())
-    j4 = np.zeros((4, 4))
-    j4[:2, :2] = rot
-    j4[2:, 2:] = rot
+    j4 = state_rotation(alignment.theta())
     out_states = transform_state(alignment, states)
     out_cov = j4 @ covariances @ j4.T
     if alignment_covariance is not None and len(states):
