@@ -7,7 +7,6 @@ tracker:
   frame_counts: detector    # coast, tentative and report limits scaled to the cameras' estimated detection rate
   acceleration_noise: 0.3   # [m/s^2] the start of the process-noise estimate: iRobot Creates accelerate gently
   confirm_hits: 2           # tuned: a still unexplained gain (0.140 -> 0.159 alone on the second window)
-  confirmation: hits
   coupling_sigma: 0.5       # tuned: the alignment here is overconfident (NEES 30-75), so couple only where certain
 alignment:
   graph:
