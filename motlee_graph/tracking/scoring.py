@@ -51,6 +51,12 @@ def log_likelihoods(innovations: np.ndarray, covariances: np.ndarray) -> np.ndar
     return -0.5 * (d2 + np.log(np.linalg.det(covariances))) - _LOG_2PI
 
 
+def _bearing_bins(body_points: np.ndarray) -> np.ndarray:
+    """(n,) the 5 deg bearing sector of each of (n, 2) points [m] in the body frame."""
+    bearings = np.arctan2(body_points[:, 1], body_points[:, 0])
+    return np.floor((bearings + math.pi) / (2.0 * math.pi) * _BEARING_BINS).astype(int) % _BEARING_BINS
+
+
 class DetectorStatistics:
     """Online estimates of this robot's person detector, exponentially forgetting over ``memory`` frames.
 
@@ -87,18 +93,16 @@ class DetectorStatistics:
         """Grow the sensing region with this frame's detections (M, 2) in the body frame [m]."""
         if not len(body_points):
             return
-        bearings = np.arctan2(body_points[:, 1], body_points[:, 0])
-        bins = np.floor((bearings + math.pi) / (2.0 * math.pi) * _BEARING_BINS).astype(int) % _BEARING_BINS
-        self._sectors[bins] = True
+        self._sectors[_bearing_bins(body_points)] = True
         self._range = max(self._range, float(np.hypot(body_points[:, 0], body_points[:, 1]).max()))
         sector = 2.0 * math.pi / _BEARING_BINS
         self._area = max(0.5 * sector * np.count_nonzero(self._sectors) * self._range**2, _MIN_AREA)
 
     def in_view(self, body_points: np.ndarray) -> np.ndarray:
         """(n,) bool: which of the (n, 2) points [m] (body frame) lie inside the sensing region."""
-        bins = np.floor((np.arctan2(body_points[:, 1], body_points[:, 0]) + math.pi) / (2.0 * math.pi) * _BEARING_BINS)
-        inside = self._sectors[bins.astype(int) % _BEARING_BINS]
-        return inside & (np.einsum("ni,ni->n", body_points, body_points) <= self._range**2)
+        return self._sectors[_bearing_bins(body_points)] & (
+            np.einsum("ni,ni->n", body_points, body_points) <= self._range**2
+        )
 
     def count_visible(self, trials: int, detected: int) -> None:
         """One frame's counts: ``detected`` of the ``trials`` tracks in view measured."""

@@ -36,6 +36,7 @@ import gtsam
 import numpy as np
 
 from ..config import TrackerConfig
+from ..geometry import transform_points
 from ..io.messages import Detection, Pose, Track
 from ..transport.messages import TrackExchange
 from ..types import DynamicCorrespondence
@@ -170,7 +171,8 @@ class KCFTracker:
         scorer = self.scorer if cfg.reidentify_by == "likelihood_ratio" else None
         gate, by_likelihood = self._gate(cfg.gate_probability), cfg.association_cost == "likelihood"
         pairs, frame.unassigned = match_detections(bank, own.points, own.covariances, lost, gate, by_likelihood, scorer)
-        self.scorer.count_association(bank, lost, pairs, len(own), _to_body(odometry_pose, bank.states[:, :2]))
+        body = transform_points(odometry_pose.inverse(), bank.states[:, :2])  # the tracks' predicted positions
+        self.scorer.count_association(bank, lost, pairs, len(own), body)
         for detection, track, stage in pairs:
             frame.record_own(track, detection)
             if stage == 2:
@@ -419,10 +421,3 @@ class KCFTracker:
         (:func:`.reporting.provisional_tracks`). Nothing of it outlasts the frame: once the alignment is trusted
         the same rows arrive coupled and are adopted under the same ids; if it is not, they stop being shown."""
         return self._provisional
-
-
-def _to_body(pose: gtsam.Pose2, points: np.ndarray) -> np.ndarray:
-    """(n, 2) local-frame points [m] in the body frame of ``pose`` (T_local_body): ``R^T (p - t)``."""
-    c, s = np.cos(pose.theta()), np.sin(pose.theta())
-    d = points - (pose.x(), pose.y())
-    return np.column_stack((c * d[:, 0] + s * d[:, 1], c * d[:, 1] - s * d[:, 0]))
