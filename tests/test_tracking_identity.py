@@ -247,3 +247,54 @@ def test_robots_that_tracked_a_person_apart_converge_on_one_id_with_id_convergen
         names[mode] = (list(reported(trackers["alpha"])), list(reported(trackers["beta"])))
     assert names["always"] == (["alpha.0"], ["alpha.0"])
     assert names["tentative"] == (["alpha.0"], ["beta.0"])
+
+
+# ------------------------------------------------------------------------------------ lost tracks accounted for
+
+
+def _bank_with(states, covariances, existence):
+    from motlee_graph.tracking.bank import TrackBank
+
+    bank = TrackBank()
+    n = len(states)
+    bank.append(
+        [f"t{i}" for i in range(n)],
+        np.asarray(states, float),
+        np.asarray(covariances, float),
+        hits=np.ones(n),
+        staleness=np.zeros(n),
+        confirmed=np.ones(n, dtype=bool),
+        established=np.ones(n, dtype=bool),
+        created=0.0,
+    )
+    bank.existence[:] = existence
+    return bank
+
+
+def test_return_posteriors_weigh_each_lost_track_by_the_chance_its_object_is_unaccounted_for():
+    """pi_nt = e_t l_nt / (sum_t' e_t' l_nt' + l_0), with l the 4-D state likelihoods, against scipy; and the
+    accounting multiplies each lost track's e_t by (1 - pi_nt)."""
+    from scipy.stats import multivariate_normal
+
+    from motlee_graph.tracking.reidentification import account_for_newcomers, return_posteriors
+
+    new_state = [0.0, 0.0, 1.0, 0.0]
+    lost_states = [[0.5, 0.2, 0.6, 0.1], [-0.4, 0.6, 0.0, 0.0]]
+    covariances = [np.diag([0.1, 0.1, 0.3, 0.3]), np.diag([0.8, 0.8, 0.4, 0.4]), np.diag([1.0, 1.0, 0.5, 0.5])]
+    existence = [1.0, 0.6, 0.9]
+    p_d, births, speed = 0.8, 0.002, 1.0
+    bank = _bank_with([new_state, *lost_states], covariances, existence)
+    new, old, posterior = return_posteriors(bank, np.array([0]), np.array([1, 2]), 100.0, p_d, births, speed)
+    assert new.tolist() == [0, 0] and sorted(old.tolist()) == [1, 2]
+    weights = {
+        t: existence[t]
+        * p_d
+        * multivariate_normal.pdf(np.subtract(new_state, lost_states[t - 1]), cov=covariances[0] + covariances[t])
+        for t in (1, 2)
+    }
+    l_new = births * multivariate_normal.pdf(new_state[2:], cov=covariances[0][2:, 2:] + np.eye(2) * speed**2)
+    expected = {t: w / (sum(weights.values()) + l_new) for t, w in weights.items()}
+    for t, pi in zip(old.tolist(), posterior, strict=True):
+        np.testing.assert_allclose(pi, expected[t], rtol=1e-10)
+    account_for_newcomers(bank, np.array([0]), np.array([1, 2]), 100.0, p_d, births, speed)
+    np.testing.assert_allclose(bank.existence, [1.0, 0.6 * (1 - expected[1]), 0.9 * (1 - expected[2])], rtol=1e-10)

@@ -79,6 +79,10 @@ def team_frame(trackers, k, detections, alignments=None, *, coupled=True, provis
         t.fuse(inbox[t.robot], provisional_from=provisional.get(t.robot, ()))
 
 
+def walker(start, velocity, k):
+    return np.asarray(start, float) + np.asarray(velocity, float) * k * DT
+
+
 def reported_ids(tracker) -> list[str]:
     return sorted(track.id for track in tracker.confirmed_tracks())
 
@@ -399,6 +403,35 @@ def test_lost_track_is_reidentified_by_the_team_when_one_robot_sees_it_again():
         assert t.bank.ids == ["alpha.0"], t.robot
         assert reported_ids(t) == ["alpha.0"], t.robot
         np.testing.assert_allclose(t.confirmed_tracks()[0].position, [1.3, 0.9], atol=0.05)
+
+
+def test_a_lost_track_whose_object_a_neighbour_found_again_does_not_name_the_next_person_there():
+    """Alpha tracks P (alpha.0) and loses it; bravo, who never had alpha.0, finds P again next to where it was
+    lost and confirms bravo.0, which alpha adopts. Alpha's lost alpha.0 is now most likely P under another
+    id: with ``lost_existence_floor`` it is deleted, so Q, who later appears where P was lost while bravo still
+    follows P elsewhere, gets a new id from alpha; without the floor the leftover re-acquires Q as alpha.0,
+    P's old id."""
+    names = {}
+    for floor in (0.1, None):
+        cfg = config(confirm_hits=2, coast_frames=4, kappa=300, lost_existence_floor=floor)
+        alpha, bravo = KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)
+        for k in range(6):
+            team_frame([alpha], k, {"alpha": [[1.0, 1.0]]})
+        assert reported_ids(alpha) == ["alpha.0"]
+        for k in range(6, 16):
+            team_frame([alpha, bravo], k, {})
+        assert alpha.lost().tolist() == [True]
+        for k in range(16, 22):
+            team_frame([alpha, bravo], k, {"bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
+        assert reported_ids(alpha) == reported_ids(bravo) == ["bravo.0"]
+        assert ("alpha.0" in alpha.bank.ids) == (floor is None)
+        for k in range(22, 40):
+            team_frame([alpha, bravo], k, {"bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
+        for k in range(40, 44):
+            team_frame([alpha, bravo], k, {"alpha": [[1.0, 1.0]], "bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
+        names[floor] = sorted(set(reported_ids(alpha)) - {"bravo.0"})
+    assert names[None] == ["alpha.0"]  # P's old id on Q
+    assert len(names[0.1]) == 1 and names[0.1] != ["alpha.0"]
 
 
 def test_lost_track_position_uncertainty_is_a_random_walk():

@@ -107,6 +107,12 @@ class TrackerConfig:
     """sigma_s [m/s]: the stationary standard deviation per axis of a lost person's velocity. With theta = 3 s
     the predicted position variance matches the squared errors of the prediction of the simulator's walkers
     (recorded ETH/UCY trajectories) 2 to 8 s ahead, in the mobile, clutter and crowd families alike."""
+    lost_existence_floor: float | None = 0.1
+    """A lost track is deleted once the probability that its object is still unaccounted for falls below this:
+    each track confirmed or adopted since the loss that is no lost track's return may be that object, with its
+    posterior against every lost track in the gate and a new target
+    (:func:`motlee_graph.tracking.reidentification.account_for_newcomers`; only with ``reidentify_by:
+    likelihood_ratio``). None: lost tracks live until ``kappa``."""
     reacquire_velocity: Literal["gap", "zero"] = "gap"
     """The velocity a re-acquired lost track restarts with. "gap": observation-centric (OC-SORT), the mean
     velocity over the gap ``(z - p_seen) / (t - t_seen)`` from its last observed position p_seen [m] at
@@ -190,6 +196,8 @@ class TrackerConfig:
         require(
             self.lost_velocity_time is None or self.lost_velocity_time > 0, "lost_velocity_time", "must be > 0 or null"
         )
+        floor = self.lost_existence_floor
+        require(floor is None or 0 <= floor < 1, "lost_existence_floor", "must be in [0, 1) or null")
         require(self.lost_speed_sigma > 0, "lost_speed_sigma", "must be > 0")
         require(self.coast_frames >= 1, "coast_frames", "must be >= 1")
         require(self.lost_diffusion > 0, "lost_diffusion", "must be > 0")

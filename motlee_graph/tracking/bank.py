@@ -13,6 +13,9 @@ Row t holds track t:
 * ``seen_positions`` (n, 2), ``seen_covariances`` (n, 2, 2), ``seen_stamps`` [s]: the track's updated position and
   its covariance the last time some robot observed it (the observation-centric re-update on return,
   :mod:`.identity`); ``own_seen``: this robot measured it in its last frame;
+* ``existence``: for a lost track, the probability that its object is still unaccounted for, i.e. not the
+  object of a track confirmed or adopted since it was lost (:func:`~.reidentification.account_for_newcomers`);
+  1 while the track is observed;
 * ``scores``: the sequential log-likelihood ratio of the track (target against false alarm, :mod:`.scoring`)
   since its last (re)acquisition, and ``score_peaks`` its running maximum since then;
 * ``bias_sensitivity`` (n, k, 4, 3): the consider part of the state's error, one slot per neighbour in
@@ -49,6 +52,7 @@ _FIELDS = (
     "own_seen",
     "scores",
     "score_peaks",
+    "existence",
 )
 
 
@@ -81,6 +85,7 @@ class TrackBank:
     own_seen: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     scores: np.ndarray = field(default_factory=lambda: np.zeros(0))
     score_peaks: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    existence: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -130,6 +135,7 @@ class TrackBank:
             "own_seen": np.full(n, own_seen),
             "scores": scores.copy(),
             "score_peaks": scores.copy(),
+            "existence": np.ones(n),
         }
         for name in _FIELDS:
             setattr(self, name, np.concatenate([getattr(self, name), new[name]]))

@@ -15,7 +15,20 @@ time:
     l_t = P_D N(x - x_t; 0, P + P_t),    l_0 = beta_NT N(v; 0, sigma_s^2 I + P_vv),
 
 a new target's velocity being a priori N(0, sigma_s^2 I), sigma_s = ``initial_speed_sigma``. The same
-posterior test decides, and the confirmed track then carries the lost track's id. Candidates come from the
+posterior test decides, and the confirmed track then carries the lost track's id.
+
+A lost track whose object has come back under another id (the decision above went to "new", or a neighbour
+confirmed the object first and this robot adopted its track) would otherwise stay a candidate for every later
+return until it is deleted, kappa frames on: in a crowd most lost tracks are such leftovers (25-33 per robot
+for 16 people in view of 14 live tracks), and they make every return ambiguous. So each lost track t carries
+e_t, the probability that its object is still unaccounted for, and every hypothesis weight above is
+``e_t l_t``. Each newcomer n (a track confirmed or adopted this frame that is no lost track's return) is t's
+object with posterior ``pi_nt = e_t l_nt / (sum_t' e_t' l_nt' + l_0)``, so
+
+    e_t <- e_t prod_n (1 - pi_nt)
+
+(:func:`account_for_newcomers`), and a lost track whose e_t falls below ``lost_existence_floor`` is
+deleted. Candidates come from the
 gated pairs (k-d tree, :func:`~motlee_graph.tracking.gating.candidate_pairs`), so the cost stays
 n log n in the frame's tracks and detections. Positions [m], velocities [m/s], local frame.
 """
@@ -29,7 +42,14 @@ from .bank import TrackBank
 from .gating import candidate_pairs
 from .scoring import TrackScorer, log_likelihoods
 
-__all__ = ["deferred_returns", "match_detections", "resume_identities", "unambiguous_returns"]
+__all__ = [
+    "account_for_newcomers",
+    "deferred_returns",
+    "match_detections",
+    "resume_identities",
+    "return_posteriors",
+    "unambiguous_returns",
+]
 
 _LOG_2PI = np.log(2.0 * np.pi)
 
@@ -80,6 +100,7 @@ def match_detections(
         gate,
         stats.detection_probability,
         stats.clutter_density + stats.birth_density,
+        bank.existence[lost_rows],
     )
     dropped = {m for (m, _), kept in zip(returns, keep, strict=True) if not kept}
     return [p for p in pairs if p[0] not in dropped], sorted([*unassigned, *dropped])
@@ -94,11 +115,12 @@ def unambiguous_returns(
     gate: float,
     detection_probability: float,
     alternative_density: float,
+    existence: np.ndarray | None = None,
 ) -> list[bool]:
     """Whether each (detection, lost track) pair of ``pairs`` is unambiguous (module docstring): detections
     (M, 2) with covariances (M, 2, 2), the lost tracks' predicted positions (L, 2) and covariances (L, 2, 2),
     every lost track within the chi-square ``gate`` of the detection a competitor; ``alternative_density`` is
-    beta_FA + beta_NT [1/m^2]."""
+    beta_FA + beta_NT [1/m^2]; ``existence`` (L,) the lost tracks' e_t (default 1)."""
     if not pairs:
         return []
     rows, cols = candidate_pairs(points, covariances, positions, position_covariances, gate)
@@ -111,6 +133,8 @@ def unambiguous_returns(
     total = covariances[rows] + position_covariances[cols]
     innovation = points[rows] - positions[cols]
     log_w = log_p + log_likelihoods(innovation, total)
+    if existence is not None:
+        log_w = log_w + np.log(existence[cols])
     d2 = np.einsum("ni,nij,nj->n", innovation, np.linalg.inv(total), innovation)
     width = len(positions) + 1
     inside = (d2 <= gate) | np.isin(rows * width + cols, chosen[:, 0] * width + chosen[:, 1])
@@ -118,6 +142,44 @@ def unambiguous_returns(
     wins = _posterior_wins(log_w, rows, np.full(len(points), np.log(alternative_density)))
     won = set(zip(rows[wins].tolist(), cols[wins].tolist(), strict=True))
     return [(int(m), int(t)) in won for m, t in pairs]
+
+
+def return_posteriors(
+    bank: TrackBank,
+    newcomers: np.ndarray,
+    lost: np.ndarray,
+    gate: float,
+    detection_probability: float,
+    birth_density: float,
+    speed_sigma: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(new rows, lost rows, pi)``: for every pair of a track of ``newcomers`` (rows) and a ``lost`` track (rows)
+    within the chi-square ``gate`` of each other's positions, the posterior that the newcomer is the lost track's
+    object, from their whole states and the lost track's e_t (module docstring); pairs outside the gate have
+    posterior 0 and are not listed."""
+    empty = np.zeros(0, dtype=np.int64)
+    if not len(newcomers) or not len(lost):
+        return empty, empty, np.zeros(0)
+    covariances = bank.total_covariances()
+    positions = bank.states[:, :2]
+    rows, cols = candidate_pairs(
+        positions[newcomers], covariances[newcomers, :2, :2], positions[lost], covariances[lost, :2, :2], gate
+    )
+    if not len(rows):
+        return empty, empty, np.zeros(0)
+    new, old = newcomers[rows], lost[cols]
+    difference = bank.states[new] - bank.states[old]
+    total = covariances[new] + covariances[old]
+    d2 = np.einsum("ni,nij,nj->n", difference, np.linalg.inv(total), difference)
+    log_w = np.log(detection_probability) - 0.5 * (d2 + np.linalg.slogdet(total)[1]) - 2.0 * _LOG_2PI
+    log_w = log_w + np.log(bank.existence[old])
+    velocity_covariance = covariances[newcomers, 2:, 2:] + np.eye(2) * speed_sigma**2
+    log_new = np.log(birth_density) + log_likelihoods(bank.states[newcomers, 2:], velocity_covariance)
+    top = log_new.copy()  # per newcomer the largest log weight: exp() neither under- nor overflows
+    np.maximum.at(top, rows, log_w)
+    weights = np.exp(log_w - top[rows])
+    totals = np.bincount(rows, weights=weights, minlength=len(newcomers)) + np.exp(log_new - top)
+    return new, old, weights / totals[rows]
 
 
 def deferred_returns(
@@ -130,24 +192,12 @@ def deferred_returns(
     speed_sigma: float,
 ) -> list[tuple[int, int]]:
     """``(new row, lost row)``: the tracks ``confirmed`` this frame (rows, never established before) that are,
-    unambiguously, the return of a ``lost`` track (rows) (module docstring); each lost row at most once."""
-    if not len(confirmed) or not len(lost):
-        return []
-    covariances = bank.total_covariances()
-    positions = bank.states[:, :2]
-    rows, cols = candidate_pairs(
-        positions[confirmed], covariances[confirmed, :2, :2], positions[lost], covariances[lost, :2, :2], gate
+    unambiguously (posterior above 1/2), the return of a ``lost`` track (rows) (module docstring); each lost row
+    at most once."""
+    new, old, posterior = return_posteriors(
+        bank, confirmed, lost, gate, detection_probability, birth_density, speed_sigma
     )
-    if not len(rows):
-        return []
-    new, old = confirmed[rows], lost[cols]
-    difference = bank.states[new] - bank.states[old]
-    total = covariances[new] + covariances[old]
-    d2 = np.einsum("ni,nij,nj->n", difference, np.linalg.inv(total), difference)
-    log_w = np.log(detection_probability) - 0.5 * (d2 + np.linalg.slogdet(total)[1]) - 2.0 * _LOG_2PI
-    velocity_covariance = covariances[confirmed, 2:, 2:] + np.eye(2) * speed_sigma**2
-    log_new = np.log(birth_density) + log_likelihoods(bank.states[confirmed, 2:], velocity_covariance)
-    wins = _posterior_wins(log_w, rows, log_new)
+    wins = posterior > 0.5
     out: list[tuple[int, int]] = []
     taken: set[int] = set()
     for r, c in sorted(zip(new[wins].tolist(), old[wins].tolist(), strict=True)):
@@ -157,17 +207,40 @@ def deferred_returns(
     return out
 
 
+def account_for_newcomers(
+    bank: TrackBank,
+    newcomers: np.ndarray,
+    lost: np.ndarray,
+    gate: float,
+    detection_probability: float,
+    birth_density: float,
+    speed_sigma: float,
+) -> None:
+    """Lower the e_t of the ``lost`` tracks (rows) by the chance that one of the ``newcomers`` (rows: tracks
+    confirmed or adopted this frame that are no lost track's return) is their object, ``e_t <- e_t prod_n (1 -
+    pi_nt)`` (module docstring)."""
+    _, old, posterior = return_posteriors(
+        bank, newcomers, lost, gate, detection_probability, birth_density, speed_sigma
+    )
+    if len(old):
+        kept = np.ones(len(bank))
+        np.multiply.at(kept, old, 1.0 - posterior)
+        bank.existence *= kept
+
+
 def resume_identities(
     bank: TrackBank, mapper, born: np.ndarray, lost: np.ndarray, gate: float, scorer: TrackScorer, speed_sigma: float
-) -> np.ndarray:
+) -> tuple[np.ndarray, np.ndarray]:
     """Give the tracks ``born`` (rows confirmed this frame) that are unambiguously the return of a ``lost``
     track (rows) its id (:func:`deferred_returns`), renaming the links of ``mapper`` (a TrackMapper) to them;
-    returns the (n,) bool lost rows they replace, to delete."""
+    returns the (n,) bool lost rows they replace, to delete, and the rows of ``born`` that took an id."""
     stats = scorer.statistics
     replaced = np.zeros(len(bank), dtype=bool)
+    resumed = []
     p_d, births = stats.detection_probability, stats.birth_density
     for new, old in deferred_returns(bank, born, lost, gate, p_d, births, speed_sigma):
         mapper.rename(bank.ids[new], bank.ids[old])
         bank.ids[new] = bank.ids[old]
         replaced[old] = True
-    return replaced
+        resumed.append(new)
+    return replaced, np.array(resumed, dtype=np.int64)

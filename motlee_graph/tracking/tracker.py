@@ -52,7 +52,7 @@ from .management import DuplicateMerger, FrameClock, change_rules, count_frame, 
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
-from .reidentification import match_detections, resume_identities
+from .reidentification import account_for_newcomers, match_detections, resume_identities
 from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
 
@@ -265,7 +265,7 @@ class KCFTracker:
         self.scorer.update(bank, frame, ~bank.confirmed & ~self.lost() & ~frame.reinitialised)
         self._update(intake)
         self._co_observed = intake.co_observations(bank, self._frame, self.config.correspondence_margin)
-        self._manage()
+        self._manage(np.array(intake.adopted, dtype=np.int64))
         shown = self.reported()
         gate = self._gate(self.config.track_gate_probability)
         previous = {track.id for track in self._provisional}
@@ -378,21 +378,21 @@ class KCFTracker:
                 bank.bias_sensitivity, bank.covariances, frame.info_matrices, weighted
             )
         bank.updated_variance[frame.observed] = position_variance(bank.covariances[frame.observed])
+        bank.existence[frame.observed] = 1.0
         remember_seen(bank, frame.observed, frame.stamp)
 
-    def _manage(self) -> None:
-        """Confirm, lose and delete; start tracks from the detections left over; merge duplicates."""
+    def _manage(self, adopted: np.ndarray) -> None:
+        """Confirm, lose and delete; start tracks from the detections left over; merge duplicates. ``adopted``:
+        the rows adopted from neighbours this frame."""
         bank, frame, cfg = self.bank, self._frame, self.config
         decided = self.scorer.decisions(bank) if cfg.confirmation == "score" else None
         unproven = ~bank.established
         keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
         born = np.flatnonzero(unproven & bank.established & keep)
-        if cfg.reidentify_by == "likelihood_ratio" and len(born):  # deferred re-identification
-            lost, gate = np.flatnonzero(self.lost() & keep), self._gate(cfg.gate_probability)
-            resumed = resume_identities(bank, self.mapper, born, lost, gate, self.scorer, cfg.initial_speed_sigma)
-            keep &= ~resumed
-            born = born[: len(born) - int(resumed.sum())]
-        self.scorer.statistics.born(len(born))  # the new targets: tracks confirmed that are no lost track's return
+        if cfg.reidentify_by == "likelihood_ratio":
+            keep &= ~self._reidentify(born, adopted, keep)
+        else:
+            self.scorer.statistics.born(len(born))
         if not keep.all():
             bank.keep(keep)
             frame.keep(keep)
@@ -403,6 +403,33 @@ class KCFTracker:
         for dropped, survivor in self.merger.merge(bank, frame.own_measured(len(bank))):
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
+
+    def _reidentify(self, born: np.ndarray, adopted: np.ndarray, keep: np.ndarray) -> np.ndarray:
+        """Deferred re-identification of the tracks ``born`` (confirmed this frame), then the lost tracks'
+        accounting for the newcomers (those of them that took no lost id, and the ``adopted`` rows): returns
+        the (n,) bool rows to delete, lost tracks replaced by a return or whose object is accounted for
+        (:mod:`.reidentification`). Rows outside ``keep`` are deleted already."""
+        bank, cfg, stats = self.bank, self.config, self.scorer.statistics
+        lost, gate = self.lost() & keep, self._gate(cfg.gate_probability)
+        replaced, resumed = resume_identities(
+            bank, self.mapper, born, np.flatnonzero(lost), gate, self.scorer, cfg.initial_speed_sigma
+        )
+        newcomers = np.setdiff1d(np.concatenate([born, adopted]), resumed)
+        stats.born(len(born) - len(resumed))  # the new targets: tracks confirmed that are no lost track's return
+        lost &= ~replaced
+        floor = cfg.lost_existence_floor
+        if floor is None or not len(newcomers) or not lost.any():
+            return replaced
+        account_for_newcomers(
+            bank,
+            newcomers,
+            np.flatnonzero(lost),
+            gate,
+            stats.detection_probability,
+            stats.birth_density,
+            cfg.initial_speed_sigma,
+        )
+        return replaced | (lost & (bank.existence < floor))
 
     # ------------------------------------------------------------------------------------------ output
 
