@@ -405,33 +405,33 @@ def test_lost_track_is_reidentified_by_the_team_when_one_robot_sees_it_again():
         np.testing.assert_allclose(t.confirmed_tracks()[0].position, [1.3, 0.9], atol=0.05)
 
 
-def test_a_lost_track_whose_object_a_neighbour_found_again_does_not_name_the_next_person_there():
-    """Alpha tracks P (alpha.0) and loses it; bravo, who never had alpha.0, finds P again next to where it was
-    lost and confirms bravo.0, which alpha adopts. Alpha's lost alpha.0 is now most likely P under another
-    id: with ``lost_existence_floor`` it is deleted, so Q, who later appears where P was lost while bravo still
-    follows P elsewhere, gets a new id from alpha; without the floor the leftover re-acquires Q as alpha.0,
-    P's old id."""
+def test_lost_tracks_whose_objects_newcomers_account_for_do_not_name_the_next_person_there():
+    """A and B are lost side by side (alpha.0, alpha.1). Four people in turn appear between the two places and
+    walk off: each may be A or B, so each starts a new id, and each lowers the chance that A's and B's objects
+    are still unaccounted for (0.50, 0.26, 0.14, then below ``lost_existence_floor``). Somebody then appears
+    where A was lost: with the floor, the leftovers are gone and they get a new id; without it, alpha.0 (A's
+    id) names them."""
     names = {}
     for floor in (0.1, None):
-        cfg = config(confirm_hits=2, coast_frames=4, kappa=300, lost_existence_floor=floor)
-        alpha, bravo = KCFTracker("alpha", cfg), KCFTracker("bravo", cfg)
+        tracker = KCFTracker("alpha", config(confirm_hits=2, coast_frames=4, kappa=300, lost_existence_floor=floor))
         for k in range(6):
-            team_frame([alpha], k, {"alpha": [[1.0, 1.0]]})
-        assert reported_ids(alpha) == ["alpha.0"]
+            solo_frame(tracker, k, [[1.0, 1.0], [1.0, 2.0]])
         for k in range(6, 16):
-            team_frame([alpha, bravo], k, {})
-        assert alpha.lost().tolist() == [True]
-        for k in range(16, 22):
-            team_frame([alpha, bravo], k, {"bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
-        assert reported_ids(alpha) == reported_ids(bravo) == ["bravo.0"]
-        assert ("alpha.0" in alpha.bank.ids) == (floor is None)
-        for k in range(22, 40):
-            team_frame([alpha, bravo], k, {"bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
-        for k in range(40, 44):
-            team_frame([alpha, bravo], k, {"alpha": [[1.0, 1.0]], "bravo": [walker([1.2, 1.0], [1.0, 0.0], k - 16)]})
-        names[floor] = sorted(set(reported_ids(alpha)) - {"bravo.0"})
-    assert names[None] == ["alpha.0"]  # P's old id on Q
-    assert len(names[0.1]) == 1 and names[0.1] != ["alpha.0"]
+            solo_frame(tracker, k, [])
+        assert tracker.lost().tolist() == [True, True]
+        k, starts = 16, []
+        for _ in range(4):
+            starts.append(k)
+            for _ in range(8):
+                solo_frame(tracker, k, [walker([1.0, 1.5], [1.0, 0.0], k - s) for s in starts])
+                k += 1
+        assert reported_ids(tracker) == ["alpha.2", "alpha.3", "alpha.4", "alpha.5"]
+        assert ("alpha.0" in tracker.bank.ids) == (floor is None)
+        for _ in range(3):
+            solo_frame(tracker, k, [[1.0, 1.0], *[walker([1.0, 1.5], [1.0, 0.0], k - s) for s in starts]])
+            k += 1
+        names[floor] = sorted(set(reported_ids(tracker)) - {"alpha.2", "alpha.3", "alpha.4", "alpha.5"})
+    assert names == {0.1: ["alpha.6"], None: ["alpha.0"]}
 
 
 def test_lost_track_position_uncertainty_is_a_random_walk():

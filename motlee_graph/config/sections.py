@@ -109,7 +109,7 @@ class TrackerConfig:
     (recorded ETH/UCY trajectories) 2 to 8 s ahead, in the mobile, clutter and crowd families alike."""
     lost_existence_floor: float | None = 0.1
     """A lost track is deleted once the probability that its object is still unaccounted for falls below this:
-    each track confirmed or adopted since the loss that is no lost track's return may be that object, with its
+    each track this robot confirmed since the loss that is no lost track's return may be that object, with its
     posterior against every lost track in the gate and a new target
     (:func:`motlee_graph.tracking.reidentification.account_for_newcomers`; only with ``reidentify_by:
     likelihood_ratio``). None: lost tracks live until ``kappa``."""

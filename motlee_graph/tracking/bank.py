@@ -14,7 +14,7 @@ Row t holds track t:
   its covariance the last time some robot observed it (the observation-centric re-update on return,
   :mod:`.identity`); ``own_seen``: this robot measured it in its last frame;
 * ``existence``: for a lost track, the probability that its object is still unaccounted for, i.e. not the
-  object of a track confirmed or adopted since it was lost (:func:`~.reidentification.account_for_newcomers`);
+  object of a track confirmed since it was lost (:func:`~.reidentification.account_for_newcomers`);
   1 while the track is observed;
 * ``scores``: the sequential log-likelihood ratio of the track (target against false alarm, :mod:`.scoring`)
   since its last (re)acquisition, and ``score_peaks`` its running maximum since then;

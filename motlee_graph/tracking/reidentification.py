@@ -17,18 +17,19 @@ time:
 a new target's velocity being a priori N(0, sigma_s^2 I), sigma_s = ``initial_speed_sigma``. The same
 posterior test decides, and the confirmed track then carries the lost track's id.
 
-A lost track whose object has come back under another id (the decision above went to "new", or a neighbour
-confirmed the object first and this robot adopted its track) would otherwise stay a candidate for every later
-return until it is deleted, kappa frames on: in a crowd most lost tracks are such leftovers (25-33 per robot
-for 16 people in view of 14 live tracks), and they make every return ambiguous. So each lost track t carries
-e_t, the probability that its object is still unaccounted for, and every hypothesis weight above is
-``e_t l_t``. Each newcomer n (a track confirmed or adopted this frame that is no lost track's return) is t's
-object with posterior ``pi_nt = e_t l_nt / (sum_t' e_t' l_nt' + l_0)``, so
+A lost track whose object has come back under another id (the decision above went to "new") would otherwise
+stay a candidate for every later return until it is deleted, kappa frames on: in a crowd most lost tracks
+are such leftovers (25-33 per robot for 16 people, 14 of them tracked), and they make every return ambiguous.
+So each lost track t carries e_t, the probability that its object is still unaccounted for, and every
+hypothesis weight above is ``e_t l_t``. Each newcomer n (a track this robot confirmed this frame that is no
+lost track's return) is t's object with posterior ``pi_nt = e_t l_nt / (sum_t' e_t' l_nt' + l_0)``, so
 
     e_t <- e_t prod_n (1 - pi_nt)
 
 (:func:`account_for_newcomers`), and a lost track whose e_t falls below ``lost_existence_floor`` is
-deleted. Candidates come from the
+deleted. Tracks adopted from neighbours do not count as newcomers: under an uncertain alignment an adopted
+row is often a duplicate of a track this robot has, and counting them cost 0.025 of team MOTA in the crowd
+family with ``graph`` (docs/benchmark.md). deleted. Candidates come from the
 gated pairs (k-d tree, :func:`~motlee_graph.tracking.gating.candidate_pairs`), so the cost stays
 n log n in the frame's tracks and detections. Positions [m], velocities [m/s], local frame.
 """
@@ -217,7 +218,7 @@ def account_for_newcomers(
     speed_sigma: float,
 ) -> None:
     """Lower the e_t of the ``lost`` tracks (rows) by the chance that one of the ``newcomers`` (rows: tracks
-    confirmed or adopted this frame that are no lost track's return) is their object, ``e_t <- e_t prod_n (1 -
+    confirmed this frame that are no lost track's return) is their object, ``e_t <- e_t prod_n (1 -
     pi_nt)`` (module docstring)."""
     _, old, posterior = return_posteriors(
         bank, newcomers, lost, gate, detection_probability, birth_density, speed_sigma

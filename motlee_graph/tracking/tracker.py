@@ -265,7 +265,7 @@ class KCFTracker:
         self.scorer.update(bank, frame, ~bank.confirmed & ~self.lost() & ~frame.reinitialised)
         self._update(intake)
         self._co_observed = intake.co_observations(bank, self._frame, self.config.correspondence_margin)
-        self._manage(np.array(intake.adopted, dtype=np.int64))
+        self._manage()
         shown = self.reported()
         gate = self._gate(self.config.track_gate_probability)
         previous = {track.id for track in self._provisional}
@@ -381,16 +381,15 @@ class KCFTracker:
         bank.existence[frame.observed] = 1.0
         remember_seen(bank, frame.observed, frame.stamp)
 
-    def _manage(self, adopted: np.ndarray) -> None:
-        """Confirm, lose and delete; start tracks from the detections left over; merge duplicates. ``adopted``:
-        the rows adopted from neighbours this frame."""
+    def _manage(self) -> None:
+        """Confirm, lose and delete; start tracks from the detections left over; merge duplicates."""
         bank, frame, cfg = self.bank, self._frame, self.config
         decided = self.scorer.decisions(bank) if cfg.confirmation == "score" else None
         unproven = ~bank.established
         keep = ~count_frame(bank, frame.observed, frame.neighbor_staleness, cfg, decided)
         born = np.flatnonzero(unproven & bank.established & keep)
         if cfg.reidentify_by == "likelihood_ratio":
-            keep &= ~self._reidentify(born, adopted, keep)
+            keep &= ~self._reidentify(born, keep)
         else:
             self.scorer.statistics.born(len(born))
         if not keep.all():
@@ -404,18 +403,21 @@ class KCFTracker:
             self.mapper.rename(dropped, survivor)
         self.mapper.keep_only(set(bank.ids))
 
-    def _reidentify(self, born: np.ndarray, adopted: np.ndarray, keep: np.ndarray) -> np.ndarray:
+    def _reidentify(self, born: np.ndarray, keep: np.ndarray) -> np.ndarray:
         """Deferred re-identification of the tracks ``born`` (confirmed this frame), then the lost tracks'
-        accounting for the newcomers (those of them that took no lost id, and the ``adopted`` rows): returns
-        the (n,) bool rows to delete, lost tracks replaced by a return or whose object is accounted for
-        (:mod:`.reidentification`). Rows outside ``keep`` are deleted already."""
+        accounting for those of them that took no lost id: returns the (n,) bool rows to delete, lost tracks
+        replaced by a return or whose object is accounted for (:mod:`.reidentification`). Rows outside
+        ``keep`` are deleted already."""
         bank, cfg, stats = self.bank, self.config, self.scorer.statistics
         lost, gate = self.lost() & keep, self._gate(cfg.gate_probability)
+        if not len(born) or not lost.any():
+            stats.born(len(born))
+            return np.zeros(len(bank), dtype=bool)
         replaced, resumed = resume_identities(
             bank, self.mapper, born, np.flatnonzero(lost), gate, self.scorer, cfg.initial_speed_sigma
         )
-        newcomers = np.setdiff1d(np.concatenate([born, adopted]), resumed)
-        stats.born(len(born) - len(resumed))  # the new targets: tracks confirmed that are no lost track's return
+        newcomers = np.setdiff1d(born, resumed)
+        stats.born(len(newcomers))  # the new targets: tracks confirmed that are no lost track's return
         lost &= ~replaced
         floor = cfg.lost_existence_floor
         if floor is None or not len(newcomers) or not lost.any():
