@@ -298,36 +298,3 @@ def test_return_posteriors_weigh_each_lost_track_by_the_chance_its_object_is_una
         np.testing.assert_allclose(pi, expected[t], rtol=1e-10)
     account_for_newcomers(bank, np.array([0]), np.array([1, 2]), 100.0, p_d, births, speed)
     np.testing.assert_allclose(bank.existence, [1.0, 0.6 * (1 - expected[1]), 0.9 * (1 - expected[2])], rtol=1e-10)
-
-
-# ------------------------------------------------------------------------------------ negative information
-
-
-def test_a_lost_track_not_seen_in_view_moves_out_of_it():
-    """Half of a lost track's Gaussian lies in the sensing region (x > 2 m) and the detector (P_D 0.9) did not
-    report it: the moment-matched position moves out of view and narrows along x, as a 200k-sample Monte Carlo
-    of N(x; m, P) (1 - P_D [x in V]) says (within the error of 64 samples); the velocity follows its
-    correlation with the position; e_t falls by the chance of the miss, and a track wholly out of view is
-    untouched."""
-    from motlee_graph.tracking.visibility import cut_unseen
-
-    covariance = np.array([[1.0, 0.2, 0.3, 0.0], [0.2, 0.8, 0.0, 0.1], [0.3, 0.0, 0.5, 0.0], [0.0, 0.1, 0.0, 0.5]])
-    far = np.diag([0.1, 0.1, 0.1, 0.1])
-    bank = _bank_with([[2.0, 0.0, 0.5, 0.0], [-5.0, 0.0, 0.0, 0.0]], [covariance, far], [0.6, 1.0])
-    p_d = 0.9
-    cut_unseen(bank, np.array([0, 1]), lambda p: p, lambda p: p[:, 0] > 2.0, p_d)
-
-    rng = np.random.default_rng(0)
-    x = rng.multivariate_normal([2.0, 0.0, 0.5, 0.0], covariance, size=200_000)
-    w = np.where(x[:, 0] > 2.0, 1.0 - p_d, 1.0)
-    mc_mean = (w[:, None] * x).sum(0) / w.sum()
-    mc_cov = np.cov(x.T, aweights=w)
-    np.testing.assert_allclose(bank.states[0], mc_mean, atol=0.12)
-    np.testing.assert_allclose(bank.covariances[0], mc_cov, atol=0.15)
-    assert bank.states[0, 0] < 1.6 and bank.covariances[0, 0, 0] < 0.75  # out of view, narrower along x
-    assert np.all(np.linalg.eigvalsh(bank.covariances[0]) > 0)
-    np.testing.assert_allclose(bank.covariances[0], bank.covariances[0].T)
-    miss = w.mean()
-    np.testing.assert_allclose(bank.existence[0], 0.6 * miss / (0.6 * miss + 0.4), atol=0.03)
-    np.testing.assert_array_equal(bank.states[1], [-5.0, 0.0, 0.0, 0.0])
-    assert bank.existence[1] == 1.0

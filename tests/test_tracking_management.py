@@ -43,7 +43,6 @@ def config(**overrides) -> TrackerConfig:
         max_position_std=3.0,
         consensus=True,
         report_max_coast_std=None,  # these tests read coasting tracks too
-        negative_information=False,  # lost tracks move as predicted, seen or not (the cut has its own tests)
     )
     base.update(overrides)
     return TrackerConfig(**base)

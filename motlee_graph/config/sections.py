@@ -107,10 +107,6 @@ class TrackerConfig:
     """sigma_s [m/s]: the stationary standard deviation per axis of a lost person's velocity. With theta = 3 s
     the predicted position variance matches the squared errors of the prediction of the simulator's walkers
     (recorded ETH/UCY trajectories) 2 to 8 s ahead, in the mobile, clutter and crowd families alike."""
-    negative_information: bool = True
-    """Condition every lost track on this robot not having detected it in its sensing region this frame: the
-    part of its position's Gaussian inside the region loses weight 1 - P_D, moment-matched
-    (:mod:`motlee_graph.tracking.visibility`), so lost tracks do not drift through what the robot sees."""
     lost_existence_floor: float | None = 0.1
     """A lost track is deleted once the probability that its object is still unaccounted for falls below this:
     each track this robot confirmed since the loss that is no lost track's return may be that object, with its

@@ -55,7 +55,6 @@ from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
 from .reidentification import account_for_newcomers, match_detections, resume_identities
 from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
-from .visibility import cut_unseen
 
 __all__ = ["DynamicCorrespondence", "KCFTracker"]
 
@@ -178,13 +177,6 @@ class KCFTracker:
             frame.record_own(track, detection)
             if stage == 2:
                 self._reacquire(track, own.points[detection], own.covariances[detection])
-        if cfg.negative_information:  # the lost tracks this robot could have seen and did not
-            unseen = np.flatnonzero(lost & ~frame.reinitialised)
-            stats = self.scorer.statistics
-            to_body = odometry_pose.inverse()
-            cut_unseen(
-                bank, unseen, lambda p: transform_points(to_body, p), stats.in_view, stats.visible_detection_probability
-            )
         if self.process_noise is not None:
             self._adapt_process_noise(lost)
 

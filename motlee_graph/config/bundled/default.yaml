@@ -20,7 +20,6 @@ tracker:
   reidentify_by: likelihood_ratio
   lost_velocity_time: 3.0
   lost_speed_sigma: 0.75
-  negative_information: true
   lost_existence_floor: 0.1
   reacquire_velocity: gap
   coast_frames: 10
