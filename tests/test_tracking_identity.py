@@ -276,7 +276,7 @@ def test_return_posteriors_weigh_each_lost_track_by_the_chance_its_object_is_una
     accounting multiplies each lost track's e_t by (1 - pi_nt)."""
     from scipy.stats import multivariate_normal
 
-    from motlee_graph.tracking.reidentification import account_for_newcomers, return_posteriors
+    from motlee_graph.tracking.reidentification import ReturnModel, account_for_newcomers, return_posteriors
 
     new_state = [0.0, 0.0, 1.0, 0.0]
     lost_states = [[0.5, 0.2, 0.6, 0.1], [-0.4, 0.6, 0.0, 0.0]]
@@ -284,7 +284,9 @@ def test_return_posteriors_weigh_each_lost_track_by_the_chance_its_object_is_una
     existence = [1.0, 0.6, 0.9]
     p_d, births, speed = 0.8, 0.002, 1.0
     bank = _bank_with([new_state, *lost_states], covariances, existence)
-    new, old, posterior = return_posteriors(bank, np.array([0]), np.array([1, 2]), 100.0, p_d, births, speed)
+    new, old, posterior = return_posteriors(
+        bank, np.array([0]), np.array([1, 2]), ReturnModel(100.0, p_d, births, speed)
+    )
     assert new.tolist() == [0, 0] and sorted(old.tolist()) == [1, 2]
     weights = {
         t: existence[t]
@@ -296,5 +298,5 @@ def test_return_posteriors_weigh_each_lost_track_by_the_chance_its_object_is_una
     expected = {t: w / (sum(weights.values()) + l_new) for t, w in weights.items()}
     for t, pi in zip(old.tolist(), posterior, strict=True):
         np.testing.assert_allclose(pi, expected[t], rtol=1e-10)
-    account_for_newcomers(bank, np.array([0]), np.array([1, 2]), 100.0, p_d, births, speed)
+    account_for_newcomers(bank, np.array([0]), np.array([1, 2]), ReturnModel(100.0, p_d, births, speed))
     np.testing.assert_allclose(bank.existence, [1.0, 0.6 * (1 - expected[1]), 0.9 * (1 - expected[2])], rtol=1e-10)

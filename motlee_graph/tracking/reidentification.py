@@ -36,6 +36,8 @@ n log n in the frame's tracks and detections. Positions [m], velocities [m/s], l
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .association import assign_cascade
@@ -44,6 +46,7 @@ from .gating import candidate_pairs
 from .scoring import TrackScorer, log_likelihoods
 
 __all__ = [
+    "ReturnModel",
     "account_for_newcomers",
     "deferred_returns",
     "match_detections",
@@ -53,6 +56,17 @@ __all__ = [
 ]
 
 _LOG_2PI = np.log(2.0 * np.pi)
+
+
+class ReturnModel(NamedTuple):
+    """What a deferred decision weighs a newcomer against the lost tracks with: the chi-square ``gate`` of the
+    candidates' positions, the detection probability P_D, the new-target density beta_NT [1/m^2] and a new
+    target's speed prior sigma_s [m/s] per axis."""
+
+    gate: float
+    detection_probability: float
+    birth_density: float
+    speed_sigma: float
 
 
 def _posterior_wins(log_weights: np.ndarray, owners: np.ndarray, log_alternative: np.ndarray) -> np.ndarray:
@@ -146,16 +160,10 @@ def unambiguous_returns(
 
 
 def return_posteriors(
-    bank: TrackBank,
-    newcomers: np.ndarray,
-    lost: np.ndarray,
-    gate: float,
-    detection_probability: float,
-    birth_density: float,
-    speed_sigma: float,
+    bank: TrackBank, newcomers: np.ndarray, lost: np.ndarray, model: ReturnModel
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(new rows, lost rows, pi)``: for every pair of a track of ``newcomers`` (rows) and a ``lost`` track (rows)
-    within the chi-square ``gate`` of each other's positions, the posterior that the newcomer is the lost track's
+    within the chi-square ``model.gate`` of each other's positions, the posterior that the newcomer is the lost track's
     object, from their whole states and the lost track's e_t (module docstring); pairs outside the gate have
     posterior 0 and are not listed."""
     empty = np.zeros(0, dtype=np.int64)
@@ -164,7 +172,7 @@ def return_posteriors(
     covariances = bank.total_covariances()
     positions = bank.states[:, :2]
     rows, cols = candidate_pairs(
-        positions[newcomers], covariances[newcomers, :2, :2], positions[lost], covariances[lost, :2, :2], gate
+        positions[newcomers], covariances[newcomers, :2, :2], positions[lost], covariances[lost, :2, :2], model.gate
     )
     if not len(rows):
         return empty, empty, np.zeros(0)
@@ -172,10 +180,10 @@ def return_posteriors(
     difference = bank.states[new] - bank.states[old]
     total = covariances[new] + covariances[old]
     d2 = np.einsum("ni,nij,nj->n", difference, np.linalg.inv(total), difference)
-    log_w = np.log(detection_probability) - 0.5 * (d2 + np.linalg.slogdet(total)[1]) - 2.0 * _LOG_2PI
+    log_w = np.log(model.detection_probability) - 0.5 * (d2 + np.linalg.slogdet(total)[1]) - 2.0 * _LOG_2PI
     log_w = log_w + np.log(bank.existence[old])
-    velocity_covariance = covariances[newcomers, 2:, 2:] + np.eye(2) * speed_sigma**2
-    log_new = np.log(birth_density) + log_likelihoods(bank.states[newcomers, 2:], velocity_covariance)
+    velocity_covariance = covariances[newcomers, 2:, 2:] + np.eye(2) * model.speed_sigma**2
+    log_new = np.log(model.birth_density) + log_likelihoods(bank.states[newcomers, 2:], velocity_covariance)
     top = log_new.copy()  # per newcomer the largest log weight: exp() neither under- nor overflows
     np.maximum.at(top, rows, log_w)
     weights = np.exp(log_w - top[rows])
@@ -184,20 +192,12 @@ def return_posteriors(
 
 
 def deferred_returns(
-    bank: TrackBank,
-    confirmed: np.ndarray,
-    lost: np.ndarray,
-    gate: float,
-    detection_probability: float,
-    birth_density: float,
-    speed_sigma: float,
+    bank: TrackBank, confirmed: np.ndarray, lost: np.ndarray, model: ReturnModel
 ) -> list[tuple[int, int]]:
     """``(new row, lost row)``: the tracks ``confirmed`` this frame (rows, never established before) that are,
     unambiguously (posterior above 1/2), the return of a ``lost`` track (rows) (module docstring); each lost row
     at most once."""
-    new, old, posterior = return_posteriors(
-        bank, confirmed, lost, gate, detection_probability, birth_density, speed_sigma
-    )
+    new, old, posterior = return_posteriors(bank, confirmed, lost, model)
     wins = posterior > 0.5
     out: list[tuple[int, int]] = []
     taken: set[int] = set()
@@ -208,21 +208,11 @@ def deferred_returns(
     return out
 
 
-def account_for_newcomers(
-    bank: TrackBank,
-    newcomers: np.ndarray,
-    lost: np.ndarray,
-    gate: float,
-    detection_probability: float,
-    birth_density: float,
-    speed_sigma: float,
-) -> None:
+def account_for_newcomers(bank: TrackBank, newcomers: np.ndarray, lost: np.ndarray, model: ReturnModel) -> None:
     """Lower the e_t of the ``lost`` tracks (rows) by the chance that one of the ``newcomers`` (rows: tracks
     confirmed this frame that are no lost track's return) is their object, ``e_t <- e_t prod_n (1 -
     pi_nt)`` (module docstring)."""
-    _, old, posterior = return_posteriors(
-        bank, newcomers, lost, gate, detection_probability, birth_density, speed_sigma
-    )
+    _, old, posterior = return_posteriors(bank, newcomers, lost, model)
     if len(old):
         kept = np.ones(len(bank))
         np.multiply.at(kept, old, 1.0 - posterior)
@@ -230,16 +220,14 @@ def account_for_newcomers(
 
 
 def resume_identities(
-    bank: TrackBank, mapper, born: np.ndarray, lost: np.ndarray, gate: float, scorer: TrackScorer, speed_sigma: float
+    bank: TrackBank, mapper, born: np.ndarray, lost: np.ndarray, model: ReturnModel
 ) -> tuple[np.ndarray, np.ndarray]:
     """Give the tracks ``born`` (rows confirmed this frame) that are unambiguously the return of a ``lost``
     track (rows) its id (:func:`deferred_returns`), renaming the links of ``mapper`` (a TrackMapper) to them;
     returns the (n,) bool lost rows they replace, to delete, and the rows of ``born`` that took an id."""
-    stats = scorer.statistics
     replaced = np.zeros(len(bank), dtype=bool)
     resumed = []
-    p_d, births = stats.detection_probability, stats.birth_density
-    for new, old in deferred_returns(bank, born, lost, gate, p_d, births, speed_sigma):
+    for new, old in deferred_returns(bank, born, lost, model):
         mapper.rename(bank.ids[new], bank.ids[old])
         bank.ids[new] = bank.ids[old]
         replaced[old] = True

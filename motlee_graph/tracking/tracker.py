@@ -52,7 +52,7 @@ from .management import DuplicateMerger, FrameClock, change_rules, count_frame, 
 from .mapping import TrackMapper
 from .measurements import OwnDetections, information_form
 from .motion import ConstantVelocity, DecayingVelocity, predict_tracks
-from .reidentification import account_for_newcomers, match_detections, resume_identities
+from .reidentification import ReturnModel, account_for_newcomers, match_detections, resume_identities
 from .reporting import provisional_tracks, reported_rows, reported_tracks
 from .scoring import TrackScorer
 
@@ -409,28 +409,21 @@ class KCFTracker:
         replaced by a return or whose object is accounted for (:mod:`.reidentification`). Rows outside
         ``keep`` are deleted already."""
         bank, cfg, stats = self.bank, self.config, self.scorer.statistics
-        lost, gate = self.lost() & keep, self._gate(cfg.gate_probability)
+        lost = self.lost() & keep
         if not len(born) or not lost.any():
             stats.born(len(born))
             return np.zeros(len(bank), dtype=bool)
-        replaced, resumed = resume_identities(
-            bank, self.mapper, born, np.flatnonzero(lost), gate, self.scorer, cfg.initial_speed_sigma
+        model = ReturnModel(
+            self._gate(cfg.gate_probability), stats.detection_probability, stats.birth_density, cfg.initial_speed_sigma
         )
+        replaced, resumed = resume_identities(bank, self.mapper, born, np.flatnonzero(lost), model)
         newcomers = np.setdiff1d(born, resumed)
         stats.born(len(newcomers))  # the new targets: tracks confirmed that are no lost track's return
         lost &= ~replaced
         floor = cfg.lost_existence_floor
         if floor is None or not len(newcomers) or not lost.any():
             return replaced
-        account_for_newcomers(
-            bank,
-            newcomers,
-            np.flatnonzero(lost),
-            gate,
-            stats.detection_probability,
-            stats.birth_density,
-            cfg.initial_speed_sigma,
-        )
+        account_for_newcomers(bank, newcomers, np.flatnonzero(lost), model)
         return replaced | (lost & (bank.existence < floor))
 
     # ------------------------------------------------------------------------------------------ output
