@@ -423,7 +423,8 @@ class KCFTracker:
         floor = cfg.lost_existence_floor
         if floor is None or not len(newcomers) or not lost.any():
             return replaced
-        account_for_newcomers(bank, newcomers, np.flatnonzero(lost), model)
+        # the accounting weighs the alternative "a new target" with beta_NT counting this frame's newcomers
+        account_for_newcomers(bank, newcomers, np.flatnonzero(lost), model._replace(birth_density=stats.birth_density))
         return replaced | (lost & (bank.existence < floor))
 
     # ------------------------------------------------------------------------------------------ output
