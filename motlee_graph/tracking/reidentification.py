@@ -29,7 +29,7 @@ lost track's return) is t's object with posterior ``pi_nt = e_t l_nt / (sum_t' e
 (:func:`account_for_newcomers`), and a lost track whose e_t falls below ``lost_existence_floor`` is
 deleted. Tracks adopted from neighbours do not count as newcomers: under an uncertain alignment an adopted
 row is often a duplicate of a track this robot has, and counting them cost 0.025 of team MOTA in the crowd
-family with ``graph`` (docs/benchmark.md). deleted. Candidates come from the
+family with ``graph`` (docs/benchmark.md). Candidates come from the
 gated pairs (k-d tree, :func:`~motlee_graph.tracking.gating.candidate_pairs`), so the cost stays
 n log n in the frame's tracks and detections. Positions [m], velocities [m/s], local frame.
 """
@@ -69,13 +69,16 @@ class ReturnModel(NamedTuple):
     speed_sigma: float
 
 
-def _posterior_wins(log_weights: np.ndarray, owners: np.ndarray, log_alternative: np.ndarray) -> np.ndarray:
+def _posteriors(log_weights: np.ndarray, owners: np.ndarray, log_alternative: np.ndarray) -> np.ndarray:
     """For pairs (owner, candidate) with ``log_weights`` (n,), grouped by ``owners`` (n,), and per owner the log
-    weight of the alternative (indexed by owner): whether each pair's weight exceeds the sum of the other
-    pairs' of its owner plus the alternative."""
-    weights = np.exp(log_weights)
-    totals = np.bincount(owners, weights=weights, minlength=len(log_alternative))
-    return weights > totals[owners] - weights + np.exp(log_alternative[owners])
+    weight of the alternative (indexed by owner): each pair's posterior, its weight over the sum of its owner's
+    pairs' and the alternative's. Shifted per owner by the largest log weight, so exp() neither under- nor
+    overflows."""
+    top = log_alternative.copy()
+    np.maximum.at(top, owners, log_weights)
+    weights = np.exp(log_weights - top[owners])
+    totals = np.bincount(owners, weights=weights, minlength=len(log_alternative)) + np.exp(log_alternative - top)
+    return weights / totals[owners]
 
 
 def match_detections(
@@ -154,7 +157,7 @@ def unambiguous_returns(
     width = len(positions) + 1
     inside = (d2 <= gate) | np.isin(rows * width + cols, chosen[:, 0] * width + chosen[:, 1])
     rows, cols, log_w = rows[inside], cols[inside], log_w[inside]
-    wins = _posterior_wins(log_w, rows, np.full(len(points), np.log(alternative_density)))
+    wins = _posteriors(log_w, rows, np.full(len(points), np.log(alternative_density))) > 0.5
     won = set(zip(rows[wins].tolist(), cols[wins].tolist(), strict=True))
     return [(int(m), int(t)) in won for m, t in pairs]
 
@@ -184,11 +187,7 @@ def return_posteriors(
     log_w = log_w + np.log(bank.existence[old])
     velocity_covariance = covariances[newcomers, 2:, 2:] + np.eye(2) * model.speed_sigma**2
     log_new = np.log(model.birth_density) + log_likelihoods(bank.states[newcomers, 2:], velocity_covariance)
-    top = log_new.copy()  # per newcomer the largest log weight: exp() neither under- nor overflows
-    np.maximum.at(top, rows, log_w)
-    weights = np.exp(log_w - top[rows])
-    totals = np.bincount(rows, weights=weights, minlength=len(newcomers)) + np.exp(log_new - top)
-    return new, old, weights / totals[rows]
+    return new, old, _posteriors(log_w, rows, log_new)
 
 
 def deferred_returns(
