@@ -109,7 +109,10 @@ class _Run:
     """A synthetic pair: T_i^j(t) drifts as a right-perturbation random walk consistent with robot i's
     growing odometry covariance; each frame brings concurrent detections p_j = T(t) p_i + noise."""
 
-    def __init__(self, seed: int, *, outliers: float = 0.0, seconds: float = 60.0, points: int = 3):
+    def __init__(self, seed: int, *, outliers: float = 0.0, seconds: float = 60.0, points: int = 3, misplaced: int = 0):
+        self.misplaced = misplaced
+        """Persistent wrong pairs per frame: a cone of i's paired with a point 0.5 m from its counterpart (a
+        cone next to it in j's map), as a mismatch between the maps repeats share after share."""
         self.rng = np.random.default_rng(seed)
         self.q = np.diag([0.02**2, 0.02**2, np.radians(0.3) ** 2])  # per second
         self.sigma = 0.08
@@ -139,6 +142,10 @@ class _Run:
                 if self.rng.random() < self.outliers:
                     p_j = self.rng.uniform(-6, 6, 2) + truth.transformFrom(np.zeros(2))
                 correspondences.append(DynamicCorrespondence("j", stamp, f"t{n}", p_i, cov / 2, p_j, cov / 2, p_i))
+            for n in range(self.misplaced):
+                cone = np.array([4.0, 3.0])
+                p_j = truth.transformFrom(cone) + np.array([0.5, 0.0]) + self.rng.normal(0, self.sigma / np.sqrt(2), 2)
+                correspondences.append(DynamicCorrespondence("j", stamp, f"w{n}", cone, cov / 2, p_j, cov / 2, cone))
             odometry = Odometry("i", stamp, Pose(0, 0, 0), self.q * 0.1 * k)
             if before_frame is not None:
                 before_frame(aligner)
@@ -184,6 +191,21 @@ def test_without_robust_loss_and_gate_outliers_hurt():
     robust, _, _ = _Run(0, outliers=0.2).replay(CONFIG)
     naive, _, _ = _Run(0, outliers=0.2).replay(plain, gate=np.inf)
     assert np.median(np.linalg.norm(naive[:, :2], axis=1)) > 2 * np.median(np.linalg.norm(robust[:, :2], axis=1))
+
+
+def test_a_persistent_wrong_pairing_pulls_a_huber_estimate_and_not_a_cauchy_one():
+    """Two of every frame's four pairs are one cone paired 0.5 m off its counterpart, inside the consistency
+    gate. The Huber loss, whose influence never falls, is captured by them (about 0.23 m off) in 3 of these 8
+    seeded runs; the redescending Cauchy loss (the default) in none."""
+    medians = {}
+    for loss in ("huber", "cauchy"):
+        config = replace_path(CONFIG, "smoother.robust_loss", loss)
+        medians[loss] = [
+            np.median(np.linalg.norm(_Run(seed, seconds=40.0, points=2, misplaced=2).replay(config)[0][:, :2], axis=1))
+            for seed in range(8)
+        ]
+    assert sum(m > 0.15 for m in medians["huber"]) >= 2
+    assert max(medians["cauchy"]) < 0.05
 
 
 def test_marginal_covariance_is_consistent_monte_carlo():

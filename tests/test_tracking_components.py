@@ -205,6 +205,33 @@ def test_build_exchange_couples_only_rows_where_the_alignment_is_certain_enough(
         )
 
 
+def test_a_coupled_row_stays_coupled_within_the_release_band_and_a_new_one_needs_the_bound():
+    """``coupling_release``: a track whose projected alignment error grows just past ``coupling_sigma`` stays
+    coupled (it was coupled in the last message), and drops out beyond ``release`` times it; one never coupled
+    needs ``coupling_sigma`` itself. Without the hysteresis (release 1) it flips at the bound."""
+    near, far = [Detection("person", np.array(p), R) for p in ([5.0, 0.0], [9.0, 0.0])]
+
+    def coupled_rows(release, headings):
+        tracker = KCFTracker("alpha", dataclasses.replace(CFG, coupling_sigma=0.5, coupling_release=release))
+        tracker.begin_frame(0.0, IDENTITY, ZERO3, [near, far])
+        tracker.fuse([])
+        out = []
+        for k, heading in enumerate(headings):  # the heading sigma [rad] of Sigma_i^j, frame by frame
+            tracker.begin_frame(0.1 * (k + 1), IDENTITY, ZERO3, [near, far])
+            sigma = np.diag([1e-6, 1e-6, heading**2])
+            out.append(tracker.exchange_for("bravo", IDENTITY, sigma, smoothed=True).coupled)
+            tracker.fuse([])
+        return [None if rows is None else rows.tolist() for rows in out]
+
+    # 0.5 m at 5 m is 0.1 rad: the near track is at the bound at 0.1, the far one at 0.056
+    headings = [0.09, 0.11, 0.09, 0.11, 0.16, 0.11, 0.09]
+    near_only, neither = [True, False], [False, False]
+    flipping = [near_only, neither, near_only, neither, neither, neither, near_only]
+    assert coupled_rows(1.0, headings) == flipping
+    held = [near_only, near_only, near_only, near_only, neither, neither, near_only]
+    assert coupled_rows(1.5, headings) == held  # once out, back only under the bound itself
+
+
 def test_received_is_one_frozen_record_of_what_the_exchanges_carried():
     alpha = KCFTracker("alpha", CFG)
     assert isinstance(alpha.received, NeighborSightings) and alpha.received.detections == {}

@@ -172,6 +172,11 @@ class TrackerConfig:
     Where the covariance is consistent (the simulated families) coupling more gains (``drift`` 0.823 -> 0.875
     with None); where it is overconfident (MRCLAM, NEES 34-99 per window) coupled tracks through a wrong alignment are
     false positives (0.117 -> 0.046): docs/benchmark.md."""
+    coupling_release: float = 2.0
+    """A track coupled in the previous message stays coupled until its projected alignment error exceeds
+    ``coupling_sigma`` times this (a hysteresis; 1: none). Without it, a track whose error hovers at the bound
+    is coupled and dropped frame by frame, its copies at the neighbours coast and are withheld in turn, and
+    identities flicker (``crowd`` seed 0 with the Cauchy loss: 2388 switches, 788 with the band)."""
     correspondence_margin: float | None = 3.0
     """A track both robots measured gives the frame alignment a co-visible correspondence only when its
     association is unambiguous under the sender's alignment error: ``margin * sigma <= d / 2``, sigma [m] the
@@ -211,6 +216,7 @@ class TrackerConfig:
         require(self.max_position_std > 0, "max_position_std", "must be > 0")
         require(self.pose_uncertainty_horizon > 0, "pose_uncertainty_horizon", "must be > 0")
         require(self.coupling_sigma is None or self.coupling_sigma > 0, "coupling_sigma", "must be > 0 or null")
+        require(self.coupling_release >= 1, "coupling_release", "must be >= 1")
         require(
             self.correspondence_margin is None or self.correspondence_margin > 0,
             "correspondence_margin",
@@ -308,7 +314,11 @@ class SmootherConfig:
     attach: Literal["observed", "newest"] = "observed"
     """Attach each correspondence to the state of the period it was observed in (with the drift since then
     added to its noise), or, as an ablation, to the newest state like a one-shot fit."""
-    robust_loss: Literal["huber", "cauchy", "none"] = "huber"
+    robust_loss: Literal["huber", "cauchy", "none"] = "cauchy"
+    """The loss of every correspondence factor. Cauchy redescends: a pair far from what the others say weighs
+    ever less, so a wrong landmark match that recurs share after share cannot pull the estimate along, as it
+    does under Huber, whose influence never falls (``drift`` family 0.806 -> 0.877 team MOTA, NEES mean 6.5 ->
+    2.4, with ``coupling_release``; docs/benchmark.md)."""
     robust_threshold: float = 2.0
     """Robust kernel threshold k on the whitened residual."""
     consistency_probability: float = 0.999

@@ -70,6 +70,8 @@ def build_exchange(
     coupled: bool,
     coupling_sigma: float | None,
     alignment_error: str,
+    held: np.ndarray | None = None,
+    release: float = 1.0,
 ) -> TrackExchange:
     """Robot ``robot``'s message for ``neighbor`` at ``frame``: ``alignment`` is T_i^j, its covariance Sigma_i^j;
     ``coupled`` and ``coupling_sigma`` choose the rows the receiver may fuse (:func:`_coupled_rows`)."""
@@ -108,7 +110,7 @@ def build_exchange(
         hits=bank.hits,
         staleness=frame.prior_staleness,
         odometry=odometry,
-        coupled=_coupled_rows(bank.states, alignment, alignment_covariance, coupled, coupling_sigma),
+        coupled=_coupled_rows(bank.states, alignment, alignment_covariance, coupled, coupling_sigma, held, release),
         bias_loadings=loadings,
     )
 
@@ -119,15 +121,22 @@ def _coupled_rows(
     alignment_covariance: np.ndarray | None,
     coupled: bool,
     coupling_sigma: float | None,
+    held: np.ndarray | None = None,
+    release: float = 1.0,
 ) -> np.ndarray:
     """(n,) the rows to couple: all or none by ``coupled``; with ``coupling_sigma`` [m], those where the largest
-    standard deviation of ``K Sigma_i^j K^T`` (the alignment error projected at the track) is within it."""
+    standard deviation of ``K Sigma_i^j K^T`` (the alignment error projected at the track) is within it, or,
+    for the rows ``held`` (coupled in the previous message), within ``release`` times it: a hysteresis, so that
+    a track whose projected error hovers at the bound is not coupled and dropped frame by frame."""
     n = len(states)
     if not (coupled and coupling_sigma is not None and alignment_covariance is not None and n):
         return np.full(n, coupled)
     jac = pose_jacobians(rotation(alignment.theta()), states[:, :2])
     projected = jac @ alignment_covariance @ jac.swapaxes(1, 2)
-    return np.linalg.eigvalsh(projected)[:, -1] <= coupling_sigma**2
+    bound = np.full(n, coupling_sigma**2)
+    if held is not None:
+        bound[held] *= release**2
+    return np.linalg.eigvalsh(projected)[:, -1] <= bound
 
 
 def check_incoming(robot: str, stamp: float, exchanges: Sequence[TrackExchange]) -> None:

@@ -100,6 +100,7 @@ class KCFTracker:
         self._received = NeighborSightings()
         self._co_observed = CoObservations()
         self._provisional: tuple[Track, ...] = ()
+        self._coupled_before: dict[str, frozenset[str]] = {}  # per neighbour, the ids coupled in its last message
 
     # ------------------------------------------------------------------------------------------ state
 
@@ -230,7 +231,8 @@ class KCFTracker:
         """
         self._require_frame("exchange_for()")
         coupling_sigma, alignment_error = alignment_policy(self.config, smoothed)
-        return build_exchange(
+        before = self._coupled_before.get(neighbor, frozenset())
+        exchange = build_exchange(
             self.robot,
             neighbor,
             self.bank,
@@ -241,7 +243,14 @@ class KCFTracker:
             coupled=coupled,
             coupling_sigma=coupling_sigma,
             alignment_error=alignment_error,
+            held=np.array([track_id in before for track_id in self.bank.ids], dtype=bool),
+            release=self.config.coupling_release,
         )
+        rows = exchange.coupled
+        self._coupled_before[neighbor] = frozenset(
+            exchange.ids if rows is None else (i for i, c in zip(exchange.ids, rows.tolist(), strict=True) if c)
+        )
+        return exchange
 
     # ------------------------------------------------------------------------------------------ phase 2
 

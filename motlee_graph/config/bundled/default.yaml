@@ -34,6 +34,7 @@ tracker:
   report_max_coast_std: 0.2
   alignment_error: auto
   coupling_sigma: 1.0
+  coupling_release: 2.0
   correspondence_margin: 3.0
 mapping:
   gate_probability: 0.99
@@ -64,7 +65,7 @@ alignment:
       period: 1.0
       lag: 30.0
       attach: observed
-      robust_loss: huber
+      robust_loss: cauchy
       robust_threshold: 2.0
       consistency_probability: 0.999
       random_walk_floor_translation: 0.002
