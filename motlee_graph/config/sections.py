@@ -176,7 +176,7 @@ class TrackerConfig:
     """A track coupled in the previous message stays coupled until its projected alignment error exceeds
     ``coupling_sigma`` times this (a hysteresis; 1: none). Without it, a track whose error hovers at the bound
     is coupled and dropped frame by frame, its copies at the neighbours coast and are withheld in turn, and
-    identities flicker (``crowd`` seed 0 with the Cauchy loss: 2388 switches, 788 with the band)."""
+    identities flicker (``crowd`` seed 0 with the Cauchy loss: 2388 switches, 827 with the band)."""
     correspondence_margin: float | None = 3.0
     """A track both robots measured gives the frame alignment a co-visible correspondence only when its
     association is unambiguous under the sender's alignment error: ``margin * sigma <= d / 2``, sigma [m] the
