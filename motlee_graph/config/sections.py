@@ -172,7 +172,7 @@ class TrackerConfig:
     Where the covariance is consistent (the simulated families) coupling more gains (``drift`` 0.823 -> 0.875
     with None); where it is overconfident (MRCLAM, NEES 34-99 per window) coupled tracks through a wrong alignment are
     false positives (0.117 -> 0.046): docs/benchmark.md."""
-    coupling_release: float = 2.0
+    coupling_release: float = 1.5
     """A track coupled in the previous message stays coupled until its projected alignment error exceeds
     ``coupling_sigma`` times this (a hysteresis; 1: none). Without it, a track whose error hovers at the bound
     is coupled and dropped frame by frame, its copies at the neighbours coast and are withheld in turn, and

@@ -34,7 +34,7 @@ tracker:
   report_max_coast_std: 0.2
   alignment_error: auto
   coupling_sigma: 1.0
-  coupling_release: 2.0
+  coupling_release: 1.5
   correspondence_margin: 3.0
 mapping:
   gate_probability: 0.99
