@@ -176,7 +176,7 @@ class TrackerConfig:
     """A track coupled in the previous message stays coupled until its projected alignment error exceeds
     ``coupling_sigma`` times this (a hysteresis; 1: none). Without it, a track whose error hovers at the bound
     is coupled and dropped frame by frame, its copies at the neighbours coast and are withheld in turn, and
-    identities flicker (``crowd`` seed 0 with the Cauchy loss: 2388 switches, 827 with the band)."""
+    identities flicker (``crowd`` seed 0 with the Cauchy loss: 2388 switches, 939 with the band)."""
     correspondence_margin: float | None = 3.0
     """A track both robots measured gives the frame alignment a co-visible correspondence only when its
     association is unambiguous under the sender's alignment error: ``margin * sigma <= d / 2``, sigma [m] the
@@ -317,7 +317,7 @@ class SmootherConfig:
     robust_loss: Literal["huber", "cauchy", "none"] = "cauchy"
     """The loss of every correspondence factor. Cauchy redescends: a pair far from what the others say weighs
     ever less, so a wrong landmark match that recurs share after share cannot pull the estimate along, as it
-    does under Huber, whose influence never falls (``drift`` family 0.806 -> 0.877 team MOTA, NEES mean 6.5 ->
+    does under Huber, whose influence never falls (``drift`` family 0.806 -> 0.870 team MOTA, NEES mean 6.5 ->
     2.4, with ``coupling_release``; docs/benchmark.md)."""
     robust_threshold: float = 2.0
     """Robust kernel threshold k on the whitened residual."""

@@ -2,7 +2,7 @@
 # The tracked objects are the other robots: slow, smooth movers, reported by cameras in a fifth of the frames
 # or fewer while in view. The importer's initial alignment comes from Vicon at the window start, so it is exact.
 # Measured on the dataset's four 300 s windows (docs/benchmark.md, "Frame counts from the detector"): graph 0.264,
-# against 0.158 with the initial-alignment prior alone; 0.246 since the Cauchy loss and the coupling hysteresis
+# against 0.158 with the initial-alignment prior alone; 0.253 since the Cauchy loss and the coupling hysteresis
 # (docs/benchmark.md, "Wrong pairs inside the gate").
 tracker:
   frame_counts: detector    # coast, tentative and report limits scaled to the cameras' estimated detection rate
