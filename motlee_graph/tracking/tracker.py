@@ -231,7 +231,10 @@ class KCFTracker:
         """
         self._require_frame("exchange_for()")
         coupling_sigma, alignment_error = alignment_policy(self.config, smoothed)
-        before = self._coupled_before.get(neighbor, frozenset())
+        held = None  # the band matters only where the rows are chosen by coupling_sigma
+        if coupling_sigma is not None and alignment_covariance is not None and self.config.coupling_release != 1:
+            before = self._coupled_before.get(neighbor, frozenset())
+            held = np.array([track_id in before for track_id in self.bank.ids], dtype=bool)
         exchange = build_exchange(
             self.robot,
             neighbor,
@@ -243,7 +246,7 @@ class KCFTracker:
             coupled=coupled,
             coupling_sigma=coupling_sigma,
             alignment_error=alignment_error,
-            held=np.array([track_id in before for track_id in self.bank.ids], dtype=bool),
+            held=held,
             release=self.config.coupling_release,
         )
         rows = exchange.coupled
